@@ -1,0 +1,185 @@
+//! The command line: clap definitions and the one dispatch `match`.
+//!
+//! Commands are thin: each parses its arguments, builds the validated [`Config`], calls one
+//! library function and prints. Doc comments here are the `--help` text.
+//!
+//! Touches [`crate::config`] and the module behind each subcommand.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+use crate::config::{Config, ConfigBuilder};
+use crate::error::{Error, Result};
+use crate::sim::V3;
+use crate::simtool;
+
+/// Train, evaluate and fly watcher-actor-critic (WAC) hover controllers for quadrotors.
+#[derive(Debug, Parser)]
+#[command(name = "wac", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the quadrotor simulator: replay motor voltages or fly the nominal PID, CSV out.
+    Sim(SimArgs),
+}
+
+/// Configuration layers shared by every command.
+#[derive(Debug, Args, Clone, Default)]
+pub struct ConfigArgs {
+    /// A TOML file overriding the built-in defaults (only the keys it sets change).
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+    /// Override one key, e.g. `--set airframe.mass=0.6` (repeatable; applied last).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+impl ConfigArgs {
+    /// Build and validate the configuration: defaults, then `presets`, then the file, then
+    /// the `--set` overrides.
+    pub fn build(&self, presets: &[(&str, &str)]) -> Result<Config> {
+        let mut b = ConfigBuilder::new();
+        for (name, text) in presets {
+            b.overlay_str(text, name)?;
+        }
+        if let Some(path) = &self.config {
+            b.overlay_file(path)?;
+        }
+        for s in &self.set {
+            b.set(s)?;
+        }
+        b.build()
+    }
+}
+
+/// What flies the simulated vehicle in `wac sim`.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum SimController {
+    /// The nominal cascaded hover PID.
+    Pid,
+}
+
+/// Arguments of `wac sim`.
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// Replay motor voltages from a CSV file (4 per row; a header row is allowed).
+    #[arg(
+        long,
+        value_name = "FILE.csv",
+        conflicts_with = "controller",
+        required_unless_present = "controller"
+    )]
+    pub actions: Option<PathBuf>,
+    /// Fly a controller instead of replaying voltages.
+    #[arg(long, value_enum)]
+    pub controller: Option<SimController>,
+    /// Start velocity, world frame (z up), m/s: X,Y,Z. Disables the random kick.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub init_velocity: Option<V3>,
+    /// Start body rates, rad/s: X,Y,Z. Disables the random kick.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub init_rates: Option<V3>,
+    /// Seed of the random start kick (used unless an initial state is given).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Most control steps to run (default: the whole episode, or every row of --actions).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Write the CSV here instead of standard output.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+}
+
+/// Parse `X,Y,Z` into a vector.
+pub fn parse_vec3(s: &str) -> std::result::Result<V3, String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err(format!(
+            "`{s}`: expected three comma-separated numbers X,Y,Z"
+        ));
+    }
+    let mut v = [0.0; 3];
+    for (k, p) in parts.iter().enumerate() {
+        let x: f64 = p
+            .parse()
+            .map_err(|_| format!("`{s}`: `{p}` is not a number"))?;
+        if !x.is_finite() {
+            return Err(format!("`{s}`: `{p}` is not finite"));
+        }
+        v[k] = x;
+    }
+    Ok(V3::from(v))
+}
+
+/// Parse the process arguments and run.
+pub fn run() -> Result<ExitCode> {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            // clap formats its own help and usage errors.
+            let _ = e.print();
+            return Ok(ExitCode::from(code));
+        }
+    };
+    dispatch(cli)
+}
+
+/// Run one parsed command line.
+pub fn dispatch(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Sim(a) => cmd_sim(a),
+    }
+}
+
+fn cmd_sim(a: SimArgs) -> Result<ExitCode> {
+    let config = a.cfg.build(&[])?;
+    let driver = match (&a.actions, a.controller) {
+        (Some(path), _) => simtool::Driver::Actions(simtool::read_actions_csv(path)?),
+        (None, Some(SimController::Pid)) => simtool::Driver::Pid,
+        (None, None) => {
+            return Err(Error::Input(
+                "give --actions FILE.csv or --controller pid".into(),
+            ));
+        }
+    };
+    let init = match (a.init_velocity, a.init_rates) {
+        (None, None) => None,
+        (v, w) => Some((v.unwrap_or_else(V3::zeros), w.unwrap_or_else(V3::zeros))),
+    };
+    let run = simtool::SimRun {
+        driver,
+        init,
+        seed: a.seed,
+        steps: a.steps,
+    };
+    match &a.out {
+        Some(path) => {
+            // Write to a temporary file, then rename: a failed run never leaves half a file.
+            let tmp = path.with_extension("csv.tmp");
+            let f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+            let mut w = BufWriter::new(f);
+            simtool::run(&config, &run, &mut w)?;
+            w.flush().map_err(|e| Error::io(&tmp, e))?;
+            drop(w);
+            std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))?;
+        }
+        None => {
+            let stdout = std::io::stdout();
+            let mut w = BufWriter::new(stdout.lock());
+            simtool::run(&config, &run, &mut w)?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,21 @@
+//! `wac`: train, evaluate and fly watcher-actor-critic (WAC) hover controllers for quadrotors.
+//!
+//! Layers, bottom to top (lower layers never import higher ones):
+//!
+//! * core: [`config`] (every parameter, embedded defaults, validation), [`error`], [`seeding`];
+//! * physics: [`sim`] (the RLSchool quadrotor, f64, sub-stepped);
+//! * task: [`task`] (the hover task: observation, reward, termination, action map);
+//! * control: [`pid`] (the cascaded hover PID that the watcher wraps);
+//! * tools: [`simtool`] (`wac sim`);
+//! * command line: [`cli`].
+
+pub mod cli;
+pub mod config;
+pub mod error;
+pub mod pid;
+pub mod seeding;
+pub mod sim;
+pub mod simtool;
+pub mod task;
+
+pub use error::{Error, Result};

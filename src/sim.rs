@@ -1,0 +1,381 @@
+//! The 6-DOF quadrotor simulator of RLSchool 0.3.1, in f64 (`quadrotor-model.md` sections 1-4).
+//!
+//! State in, state out, and no randomness of its own: [`substep`] is a pure function of the
+//! state, the four motor voltages, the airframe constants and an optional [`Disturbance`];
+//! [`Quadrotor::step`] runs the sub-steps of one control step. The RLSchool quirks are kept on
+//! purpose (the general inverse B = R^-1 rather than R^T, a rotation matrix that is never
+//! re-orthonormalised, the |r_i| factor in the inflow speed, the electrical-torque yaw model, no
+//! gyroscopic term), because parity with the environment the paper trained in requires them.
+//!
+//! Touches [`crate::config::Airframe`] only. The hover task, evaluation, `wac sitl` and the
+//! benchmarks all step the vehicle through this module.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::config::Airframe;
+
+/// A 3-vector of f64.
+pub type V3 = Vector3<f64>;
+/// A 3x3 matrix of f64.
+pub type M3 = Matrix3<f64>;
+
+/// A hard limit of the simulator was crossed (RLSchool raises an exception instead).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SimFault {
+    /// |p| beyond the valid zone.
+    Range,
+    /// |v| beyond the speed limit.
+    Speed,
+    /// |omega| beyond the rate limit.
+    Spin,
+    /// R became singular (cannot happen from a sane state).
+    Singular,
+}
+
+impl std::fmt::Display for SimFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            SimFault::Range => "position beyond the valid zone",
+            SimFault::Speed => "speed beyond the limit",
+            SimFault::Spin => "angular rate beyond the limit",
+            SimFault::Singular => "rotation matrix became singular",
+        })
+    }
+}
+
+/// The simulator state (`quadrotor-model.md` section 1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct State {
+    /// Position relative to the start point, world frame (z up), m.
+    pub p: V3,
+    /// Linear velocity, world frame, m/s.
+    pub v: V3,
+    /// Angular velocity, body frame (FLU), rad/s.
+    pub omega: V3,
+    /// Body-to-world matrix; integrated as a plain matrix, never re-orthonormalised.
+    pub r: M3,
+    /// The general inverse of `r`, refreshed after every sub-step (world to body).
+    pub b: M3,
+    /// Rotor angular speeds, rad/s (signed).
+    pub rotor: [f64; 4],
+    /// Total electrical power of the last sub-step, W.
+    pub power: f64,
+}
+
+impl State {
+    /// At the start point, level, still, rotors stopped.
+    pub fn at_rest() -> State {
+        State {
+            p: V3::zeros(),
+            v: V3::zeros(),
+            omega: V3::zeros(),
+            r: M3::identity(),
+            b: M3::identity(),
+            rotor: [0.0; 4],
+            power: 0.0,
+        }
+    }
+
+    /// Largest entry of |R^T R - I|: how far R has drifted from a rotation.
+    pub fn orthonormality_error(&self) -> f64 {
+        (self.r.transpose() * self.r - M3::identity()).abs().max()
+    }
+}
+
+/// Outside influences on the vehicle; the default is none. Used by evaluation scenarios and
+/// `wac sitl` fault injection.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Disturbance {
+    /// External force in the world frame (wind, a push), N.
+    pub force_world: V3,
+    /// Thrust efficiency of each rotor (1 = nominal; a weak motor is below 1).
+    pub thrust_scale: [f64; 4],
+}
+
+impl Default for Disturbance {
+    fn default() -> Self {
+        Disturbance {
+            force_world: V3::zeros(),
+            thrust_scale: [1.0; 4],
+        }
+    }
+}
+
+impl Disturbance {
+    fn is_none(&self) -> bool {
+        self.force_world == V3::zeros() && self.thrust_scale == [1.0; 4]
+    }
+}
+
+/// Constants of the airframe, arranged for the sub-step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Consts {
+    /// Sub-step h, s.
+    pub h: f64,
+    /// Sub-steps per control step.
+    pub n_sub: usize,
+    mass: f64,
+    gravity_world: V3,
+    inv_inertia: V3,
+    drag_force: V3,
+    drag_torque: V3,
+    cog: V3,
+    ct: [f64; 3],
+    load_torque: f64,
+    rotor_inertia: f64,
+    phi: f64,
+    phi_over_ra: f64,
+    /// Rotor x, y and |r_i| (the inflow factor).
+    rotor_xy: [[f64; 3]; 4],
+    yaw_signs: [f64; 4],
+    /// Voltage clip range, V.
+    pub v_min: f64,
+    /// Voltage clip range, V.
+    pub v_max: f64,
+    limit_p: f64,
+    limit_v: f64,
+    limit_w: f64,
+}
+
+impl Consts {
+    /// Arrange a (validated) airframe for the sub-step.
+    pub fn new(a: &Airframe) -> Consts {
+        let mut rotor_xy = [[0.0; 3]; 4];
+        for (dst, r) in rotor_xy.iter_mut().zip(&a.rotor_positions) {
+            *dst = [r[0], r[1], (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt()];
+        }
+        Consts {
+            h: a.substep,
+            n_sub: a.substeps(),
+            mass: a.mass,
+            gravity_world: V3::new(0.0, 0.0, -a.gravity),
+            inv_inertia: V3::new(1.0 / a.inertia[0], 1.0 / a.inertia[1], 1.0 / a.inertia[2]),
+            drag_force: V3::from(a.drag_force),
+            drag_torque: V3::from(a.drag_torque),
+            cog: V3::from(a.cog_offset),
+            ct: a.thrust_coeffs,
+            load_torque: a.motor_load_torque,
+            rotor_inertia: a.rotor_inertia,
+            phi: a.motor_constant,
+            phi_over_ra: a.motor_constant / a.armature_resistance,
+            rotor_xy,
+            yaw_signs: a.yaw_signs,
+            v_min: a.voltage_min,
+            v_max: a.voltage_max,
+            limit_p: a.limit_position,
+            limit_v: a.limit_speed,
+            limit_w: a.limit_rate,
+        }
+    }
+}
+
+/// The skew matrix [u]x, so that [u]x w = u x w.
+#[inline]
+fn skew(u: &V3) -> M3 {
+    M3::new(0.0, -u.z, u.y, u.z, 0.0, -u.x, -u.y, u.x, 0.0)
+}
+
+/// One physics sub-step of h seconds (`quadrotor-model.md` section 4), in RLSchool's order.
+///
+/// `volts` are clipped to the airframe's range with two comparisons, as RLSchool does.
+#[must_use = "the sub-step returns the new state"]
+#[inline]
+pub fn substep(
+    s: &State,
+    volts: &[f64; 4],
+    k: &Consts,
+    dist: Option<&Disturbance>,
+) -> Result<State, SimFault> {
+    let h = k.h;
+    // 4.1 rotors: body velocity once, then each rotor with the old speed for the torque and
+    // the new speed for the thrust.
+    let vb = s.b * s.v;
+    let mut rotor = s.rotor;
+    let mut thrust_sum = 0.0;
+    let mut tau = V3::zeros();
+    let mut power = 0.0;
+    let mut yaw = 0.0;
+    for i in 0..4 {
+        let u = volts[i].max(k.v_min).min(k.v_max);
+        let m_e = k.phi_over_ra * (u - k.phi * rotor[i]);
+        power += (m_e * u / k.phi).abs();
+        rotor[i] += h * (m_e - k.load_torque) / k.rotor_inertia;
+        let [x, y, norm_r] = k.rotor_xy[i];
+        let v1 = vb.z + norm_r * (s.omega.x * y - s.omega.y * x);
+        let w = rotor[i];
+        let sgn = if v1 > 0.0 { 1.0 } else { -1.0 };
+        let mut t = k.ct[0] * w * w + k.ct[1] * w * v1 + k.ct[2] * v1 * v1 * sgn;
+        if let Some(d) = dist {
+            t *= d.thrust_scale[i];
+        }
+        thrust_sum += t;
+        tau.x += t * y;
+        tau.y -= t * x;
+        yaw += k.yaw_signs[i] * m_e;
+    }
+    tau.z += yaw;
+
+    // 4.2 other forces and torques, body frame.
+    let speed = s.v.norm();
+    let f_drag = -speed * k.drag_force.component_mul(&vb);
+    let tau_drag = -s.omega.norm() * k.drag_torque.component_mul(&s.omega);
+    let f_grav = k.mass * (s.b * k.gravity_world);
+    let tau_grav = k.cog.cross(&f_grav);
+    let mut force = f_grav + f_drag;
+    force.z += thrust_sum;
+    if let Some(d) = dist {
+        force += s.b * d.force_world;
+    }
+    let tau = tau + tau_grav + tau_drag;
+
+    // 4.3 translation, world frame: position with the old velocity, then velocity.
+    let a_w = s.r * (force / k.mass);
+    let p = s.p + h * s.v + (0.5 * h * h) * a_w;
+    let v = s.v + h * a_w;
+
+    // 4.4 rotation: midpoint rate for R, then the rate, then the general inverse.
+    let alpha = k.inv_inertia.component_mul(&tau);
+    let omega_mid = s.omega + (0.5 * h) * alpha;
+    let r = s.r + h * (s.r * skew(&omega_mid));
+    let omega = s.omega + h * alpha;
+    let b = r.try_inverse().ok_or(SimFault::Singular)?;
+
+    // 4.5 hard limits (a NaN is not within any limit, so it faults too).
+    let within = |x: f64, limit: f64| x <= limit;
+    if !within(p.norm(), k.limit_p) {
+        return Err(SimFault::Range);
+    }
+    if !within(v.norm(), k.limit_v) {
+        return Err(SimFault::Speed);
+    }
+    if !within(omega.norm(), k.limit_w) {
+        return Err(SimFault::Spin);
+    }
+    Ok(State {
+        p,
+        v,
+        omega,
+        r,
+        b,
+        rotor,
+        power,
+    })
+}
+
+/// The simulated vehicle: constants, state, and the current disturbance.
+#[derive(Clone, Debug)]
+pub struct Quadrotor {
+    /// Arranged airframe constants.
+    pub consts: Consts,
+    /// Current state.
+    pub state: State,
+    /// Current outside influence (none by default).
+    pub disturbance: Disturbance,
+}
+
+impl Quadrotor {
+    /// A vehicle at rest at the start point.
+    pub fn new(airframe: &Airframe) -> Quadrotor {
+        Quadrotor {
+            consts: Consts::new(airframe),
+            state: State::at_rest(),
+            disturbance: Disturbance::default(),
+        }
+    }
+
+    /// Reset to the start point, level, rotors stopped, with the given world velocity and
+    /// body rates (RLSchool 0.3.2+ reset: B = R = I).
+    pub fn reset(&mut self, v0: V3, omega0: V3) {
+        self.state = State {
+            v: v0,
+            omega: omega0,
+            ..State::at_rest()
+        };
+    }
+
+    /// One control step: the sub-steps of `control_dt` with the same voltages.
+    /// On a fault the state is left at the last good sub-step.
+    pub fn step(&mut self, volts: &[f64; 4]) -> Result<(), SimFault> {
+        let dist = if self.disturbance.is_none() {
+            None
+        } else {
+            Some(&self.disturbance)
+        };
+        let mut s = self.state;
+        for _ in 0..self.consts.n_sub {
+            match substep(&s, volts, &self.consts, dist) {
+                Ok(next) => s = next,
+                Err(f) => {
+                    self.state = s;
+                    return Err(f);
+                }
+            }
+        }
+        self.state = s;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    fn quad() -> Quadrotor {
+        Quadrotor::new(&Config::embedded().airframe)
+    }
+
+    #[test]
+    fn rotor_speed_matches_closed_form() {
+        // w(n) = w_ss (1 - rho^n), rho = 1 - h phi^2 / (R_A J_m), independent of the rest.
+        let a = Config::embedded().airframe;
+        let rho =
+            1.0 - a.substep * a.motor_constant.powi(2) / (a.armature_resistance * a.rotor_inertia);
+        assert!((rho - 0.99425157993).abs() < 1e-11);
+        for (u, n, want) in [
+            (5.0, 1000, 282.337504949),
+            (5.0, 10, 15.8662293456),
+            (15.0, 1000, 860.492142517),
+        ] {
+            let mut q = quad();
+            for _ in 0..n / 10 {
+                q.step(&[u; 4]).unwrap();
+            }
+            let w_ss = (u - a.motor_load_torque * a.armature_resistance / a.motor_constant)
+                / a.motor_constant;
+            let closed = w_ss * (1.0 - rho.powi(n));
+            for w in q.state.rotor {
+                assert!((w - want).abs() < 1e-8, "{w} vs {want}");
+                assert!((w - closed).abs() < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn inverse_is_kept_exact_while_tumbling() {
+        let mut q = quad();
+        q.reset(V3::new(0.8, 0.6, -0.4), V3::new(1.5, -2.0, 3.0));
+        for _ in 0..300 {
+            q.step(&[4.983; 4]).unwrap();
+            let br = q.state.b * q.state.r - M3::identity();
+            assert!(br.abs().max() < 1e-12);
+        }
+        // R drifts from orthonormal, as in RLSchool (G7: 1.43e-3).
+        let e = q.state.orthonormality_error();
+        assert!((e - 1.43e-3).abs() < 0.05e-3, "{e}");
+    }
+
+    #[test]
+    fn hard_limits_fault_instead_of_panicking() {
+        let mut q = quad();
+        q.reset(V3::new(150.0, 0.0, 0.0), V3::zeros());
+        assert_eq!(q.step(&[5.0; 4]), Err(SimFault::Speed));
+        let mut q = quad();
+        q.reset(V3::zeros(), V3::new(2000.0, 0.0, 0.0));
+        assert_eq!(q.step(&[5.0; 4]), Err(SimFault::Spin));
+        let mut q = quad();
+        q.state.p = V3::new(1000.0, 0.0, 0.0);
+        q.state.v = V3::new(50.0, 0.0, 0.0);
+        assert_eq!(q.step(&[5.0; 4]), Err(SimFault::Range));
+    }
+}
