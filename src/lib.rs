@@ -5,7 +5,7 @@
 //! * core: [`config`] (every parameter, embedded defaults, validation), [`error`], [`seeding`];
 //! * physics: [`sim`] (the RLSchool quadrotor, f64, sub-stepped);
 //! * task: [`task`] (the hover task: observation, reward, termination, action map);
-//! * control: [`pid`] (the cascaded hover PID that the watcher wraps);
+//! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
 //! * tools: [`simtool`] (`wac sim`);
 //! * command line: [`cli`].
 
@@ -13,6 +13,7 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod pid;
+pub mod policy;
 pub mod seeding;
 pub mod sim;
 pub mod simtool;
