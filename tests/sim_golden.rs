@@ -276,8 +276,8 @@ fn g8_free_fall_and_unit_checks() {
     // [6, 5, 4, 5] for one step.
     let (t, s) = hold([6.0, 5.0, 4.0, 5.0], 1, [0.0; 3], [0.0; 3], true);
     let want = [19.115225287, 15.866229346, 12.617233404, 15.866229346];
-    for i in 0..4 {
-        assert_close("unit rotor", t.quad.state.rotor[i], want[i], 1e-9);
+    for (got, want) in t.quad.state.rotor.iter().zip(want) {
+        assert_close("unit rotor", *got, want, 1e-9);
     }
     assert_close("unit reward", s.reward, 9.901896006, 1e-9);
 }
