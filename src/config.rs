@@ -303,6 +303,312 @@ impl PidConfig {
     }
 }
 
+/// The learning algorithm.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// Actor-critic on Q without target networks.
+    Qac,
+    /// Deep deterministic policy gradient (target networks, soft updates).
+    Ddpg,
+    /// DDPG plus the PID watcher and the scheduled blend.
+    Wac,
+}
+
+impl Algo {
+    /// The lower-case name (`qac`, `ddpg`, `wac`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Qac => "qac",
+            Algo::Ddpg => "ddpg",
+            Algo::Wac => "wac",
+        }
+    }
+}
+
+impl std::fmt::Display for Algo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The training loop and the learner's hyperparameters (method.md section 7).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Learning algorithm.
+    pub algo: Algo,
+    /// Master seed: every random stream of the run derives from it.
+    pub seed: u64,
+    /// Total environment steps.
+    pub steps: u64,
+    /// No gradient updates until the replay buffer holds this many transitions.
+    pub learning_starts: u64,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Replay capacity, transitions.
+    pub buffer_capacity: usize,
+    /// Discount factor.
+    pub gamma: f64,
+    /// Soft target update rate (DDPG, WAC).
+    pub tau: f64,
+    /// Actor learning rate (Adam).
+    pub actor_lr: f64,
+    /// Critic learning rate (Adam).
+    pub critic_lr: f64,
+    /// Factor applied to rewards before they enter replay.
+    pub reward_scale: f64,
+    /// Environment steps between rounds of gradient updates.
+    pub update_every: u64,
+    /// Gradient updates per round.
+    pub updates_per_round: u32,
+    /// Treat the time limit as terminal in the TD target (PARL parity); default bootstraps.
+    pub timeout_is_terminal: bool,
+    /// Uniform-random actions during warm-up instead of the behaviour policy.
+    pub random_warmup: bool,
+    /// Environment steps between evaluations (and checkpoints).
+    pub eval_every: u64,
+    /// Evaluation episodes (deterministic actor alone, fixed seeds).
+    pub eval_episodes: usize,
+    /// Seed of the evaluation episodes (distinct from the training streams).
+    pub eval_seed: u64,
+    /// Stop early once this many consecutive evaluations meet hover success (0: never).
+    pub stop_after_successes: u32,
+    /// Seconds between plain progress lines when stdout is not a terminal.
+    pub progress_seconds: f64,
+}
+
+impl TrainConfig {
+    fn validate(&self, v: &mut Validator) {
+        v.check(
+            "train.steps",
+            self.steps,
+            self.steps >= 1,
+            "must be at least 1",
+        );
+        v.check(
+            "train.batch_size",
+            self.batch_size,
+            self.batch_size >= 1,
+            "must be at least 1",
+        );
+        v.check(
+            "train.buffer_capacity",
+            self.buffer_capacity,
+            self.buffer_capacity >= self.batch_size,
+            format!("must be at least train.batch_size ({})", self.batch_size),
+        );
+        v.check(
+            "train.learning_starts",
+            self.learning_starts,
+            self.learning_starts >= self.batch_size as u64,
+            format!(
+                "must be at least train.batch_size ({}) so the first batch can be drawn",
+                self.batch_size
+            ),
+        );
+        v.range("train.gamma", self.gamma, 0.0, 1.0);
+        v.check(
+            "train.tau",
+            self.tau,
+            self.tau > 0.0 && self.tau <= 1.0,
+            "must be in (0, 1]",
+        );
+        v.positive("train.actor_lr", self.actor_lr);
+        v.positive("train.critic_lr", self.critic_lr);
+        v.positive("train.reward_scale", self.reward_scale);
+        v.check(
+            "train.update_every",
+            self.update_every,
+            self.update_every >= 1,
+            "must be at least 1",
+        );
+        v.check(
+            "train.updates_per_round",
+            self.updates_per_round,
+            self.updates_per_round >= 1,
+            "must be at least 1",
+        );
+        v.check(
+            "train.eval_every",
+            self.eval_every,
+            self.eval_every >= 1,
+            "must be at least 1",
+        );
+        v.check(
+            "train.eval_episodes",
+            self.eval_episodes,
+            self.eval_episodes >= 1,
+            "must be at least 1",
+        );
+        v.positive("train.progress_seconds", self.progress_seconds);
+    }
+}
+
+/// Hidden-layer activation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Activation {
+    /// Hyperbolic tangent.
+    Tanh,
+    /// Rectified linear unit.
+    Relu,
+}
+
+/// Network shapes (method.md section 2.2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkConfig {
+    /// Actor hidden widths (16 -> ... -> 4, tanh output).
+    pub actor_hidden: Vec<usize>,
+    /// Critic state-branch width.
+    pub critic_state: usize,
+    /// Critic action-branch width.
+    pub critic_action: usize,
+    /// Critic joint-layer width.
+    pub critic_joint: usize,
+    /// Activation of every hidden layer.
+    pub activation: Activation,
+    /// Watcher gain-network hidden widths (16 -> ... -> 7, linear output).
+    pub watcher_hidden: Vec<usize>,
+}
+
+impl NetworkConfig {
+    fn validate(&self, v: &mut Validator) {
+        for (key, widths) in [
+            ("network.actor_hidden", &self.actor_hidden),
+            ("network.watcher_hidden", &self.watcher_hidden),
+        ] {
+            v.check(
+                key,
+                format!("{widths:?}"),
+                !widths.is_empty() && widths.iter().all(|w| (1..=4096).contains(w)),
+                "must list at least one width, each in 1..=4096",
+            );
+        }
+        for (key, w) in [
+            ("network.critic_state", self.critic_state),
+            ("network.critic_action", self.critic_action),
+            ("network.critic_joint", self.critic_joint),
+        ] {
+            v.check(key, w, (1..=4096).contains(&w), "must be in 1..=4096");
+        }
+    }
+}
+
+/// Kind of exploration noise.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NoiseKind {
+    /// Ornstein-Uhlenbeck, one process per motor.
+    Ou,
+    /// Independent Gaussian noise.
+    Gaussian,
+}
+
+/// Exploration noise, in normalised action units (method.md section 2.4).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseConfig {
+    /// Kind of noise.
+    pub kind: NoiseKind,
+    /// OU mean (and reset value).
+    pub mu: f64,
+    /// OU mean-reversion rate, per unit of `dt`.
+    pub theta: f64,
+    /// Noise scale (OU diffusion, or Gaussian standard deviation).
+    pub sigma: f64,
+    /// OU time step, in env steps.
+    pub dt: f64,
+    /// Global steps over which sigma decays linearly (0: no decay).
+    pub decay_steps: u64,
+    /// Fraction of sigma left after the decay.
+    pub sigma_final_fraction: f64,
+}
+
+impl NoiseConfig {
+    fn validate(&self, v: &mut Validator) {
+        v.finite("noise.mu", self.mu);
+        v.nonneg("noise.sigma", self.sigma);
+        v.positive("noise.dt", self.dt);
+        if self.kind == NoiseKind::Ou {
+            v.check(
+                "noise.theta",
+                self.theta,
+                self.theta > 0.0 && self.theta * self.dt < 2.0,
+                "must be > 0 with theta * dt < 2 (a stable process)",
+            );
+        }
+        v.range(
+            "noise.sigma_final_fraction",
+            self.sigma_final_fraction,
+            0.0,
+            1.0,
+        );
+    }
+}
+
+/// Shape of a decay.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Decay {
+    /// No decay (weight 1).
+    None,
+    /// Linear to zero.
+    Linear,
+    /// Exponential.
+    Exponential,
+}
+
+/// The watcher and its blend (method.md section 5). Used only by `algo = "wac"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WacConfig {
+    /// Blend weight of the watcher at the start of training and of each episode.
+    pub lambda0: f64,
+    /// g(k): decay over training, to zero at `withdraw_step` (linear, exponential, none).
+    pub training_decay: Decay,
+    /// h(t): decay within an episode (linear: 1 - t/T; exponential: exp(-t/episode_tau); none).
+    pub episode_decay: Decay,
+    /// Time constant of the exponential within-episode decay, steps.
+    pub episode_tau: f64,
+    /// K_w: global step from which the watcher is withdrawn (never evaluated again).
+    pub withdraw_step: u64,
+    /// Also withdraw the watcher as soon as an evaluation meets hover success.
+    pub withdraw_on_success: bool,
+    /// Gains from the gain network (false: fixed nominal gains, an ablation).
+    pub gain_net: bool,
+    /// Half-width of the gain multipliers: m = 1 + range tanh(o), in (1 - range, 1 + range).
+    pub multiplier_range: f64,
+    /// Fine-tune the gain network online through the critic while lambda > 0.
+    pub finetune: bool,
+    /// Learning rate of the fine-tuning (Adam).
+    pub finetune_lr: f64,
+    /// Weight of the behaviour-cloning term lambda |mu(s) - a_W|^2 in the actor loss (0: off).
+    pub bc_weight: f64,
+}
+
+impl WacConfig {
+    fn validate(&self, v: &mut Validator) {
+        v.range("wac.lambda0", self.lambda0, 0.0, 1.0);
+        v.positive("wac.episode_tau", self.episode_tau);
+        v.check(
+            "wac.withdraw_step",
+            self.withdraw_step,
+            self.withdraw_step >= 1,
+            "must be at least 1",
+        );
+        v.check(
+            "wac.multiplier_range",
+            self.multiplier_range,
+            self.multiplier_range >= 0.0 && self.multiplier_range < 1.0,
+            "must be in [0, 1) so every gain stays positive",
+        );
+        v.positive("wac.finetune_lr", self.finetune_lr);
+        v.nonneg("wac.bc_weight", self.bc_weight);
+    }
+}
+
 /// The whole configuration of a `wac` run. Each command uses the sections it needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -313,6 +619,14 @@ pub struct Config {
     pub task: TaskConfig,
     /// The cascaded PID (watcher and baseline).
     pub pid: PidConfig,
+    /// The training loop and hyperparameters.
+    pub train: TrainConfig,
+    /// Network shapes.
+    pub network: NetworkConfig,
+    /// Exploration noise.
+    pub noise: NoiseConfig,
+    /// The watcher and its blend schedule.
+    pub wac: WacConfig,
 }
 
 impl Config {
@@ -337,6 +651,10 @@ impl Config {
         self.airframe.validate(&mut v);
         self.task.validate(&mut v);
         self.pid.validate(&mut v);
+        self.train.validate(&mut v);
+        self.network.validate(&mut v);
+        self.noise.validate(&mut v);
+        self.wac.validate(&mut v);
         v.finish()
     }
 

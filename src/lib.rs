@@ -14,6 +14,7 @@ pub mod config;
 pub mod error;
 pub mod pid;
 pub mod policy;
+pub mod rl;
 pub mod seeding;
 pub mod sim;
 pub mod simtool;
