@@ -12,10 +12,12 @@
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod fsio;
 pub mod pid;
 pub mod policy;
 pub mod rl;
 pub mod seeding;
+pub mod signals;
 pub mod sim;
 pub mod simtool;
 pub mod task;
