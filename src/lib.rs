@@ -21,5 +21,6 @@ pub mod signals;
 pub mod sim;
 pub mod simtool;
 pub mod task;
+pub mod train;
 
 pub use error::{Error, Result};
