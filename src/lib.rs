@@ -6,14 +6,18 @@
 //! * physics: [`sim`] (the RLSchool quadrotor, f64, sub-stepped);
 //! * task: [`task`] (the hover task: observation, reward, termination, action map);
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
+//! * learning: [`nn`] (hand-written networks, Adam, weights on disk), [`rl`] (the actor-critic
+//!   update of QAC, DDPG and WAC);
 //! * tools: [`simtool`] (`wac sim`);
 //! * command line: [`cli`].
 
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod nn;
 pub mod pid;
 pub mod policy;
+pub mod rl;
 pub mod seeding;
 pub mod sim;
 pub mod simtool;

@@ -1,0 +1,476 @@
+//! The two-branch critic Q(s, a) of method.md section 2.2.
+//!
+//! `hs = act(Ws s + bs)`, `ha = act(Wa a + ba)`, `h = act(Wj [hs; ha] + bj)`, `q = Wo h + bo`,
+//! with one activation for the three hidden layers (method.md: tanh; the golden file: ReLU).
+//! The branch outputs are written into one stacked `[hs; ha]` buffer, so the joint layer is a
+//! single GEMM and no concatenation is copied. [`Critic::backward`] gives the gradient of any
+//! per-sample loss with respect to every parameter and, on request, to both inputs: dQ/da is
+//! what trains the actor. Parameters are one flat vector (ws, bs, wa, ba, wj, bj, wo, bo).
+//! Touches [`crate::nn::kernels`] and [`crate::nn::store`] (files).
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::nn::float::Float;
+use crate::nn::kernels::{DenseSlot, Mat, MatMut, dense_backward, dense_forward, soft_update};
+use crate::nn::mlp::fill_uniform;
+use crate::nn::store::{TensorSet, TensorSlot};
+use crate::nn::{Activation, OutputInit};
+use crate::seeding::Rng;
+
+/// The critic's architecture.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CriticSpec {
+    /// Observation width (16).
+    pub obs_dim: usize,
+    /// Action width (4).
+    pub act_dim: usize,
+    /// Width of the state branch (64).
+    pub state_width: usize,
+    /// Width of the action branch (64).
+    pub action_width: usize,
+    /// Width of the joint hidden layer (64).
+    pub joint_width: usize,
+    /// Activation of the three hidden layers (the output is linear).
+    pub activation: Activation,
+}
+
+impl CriticSpec {
+    /// The method.md critic: branches of 64, joint 64, tanh.
+    pub fn method(obs_dim: usize, act_dim: usize) -> CriticSpec {
+        CriticSpec {
+            obs_dim,
+            act_dim,
+            state_width: 64,
+            action_width: 64,
+            joint_width: 64,
+            activation: Activation::Tanh,
+        }
+    }
+
+    fn check(&self) -> Result<()> {
+        let w = [
+            self.obs_dim,
+            self.act_dim,
+            self.state_width,
+            self.action_width,
+            self.joint_width,
+        ];
+        if w.contains(&0) {
+            return Err(Error::Model(format!(
+                "invalid critic architecture: {self:?}"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// The two-branch critic with parameters of type `T`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Critic<T> {
+    spec: CriticSpec,
+    state: DenseSlot,
+    action: DenseSlot,
+    joint: DenseSlot,
+    out: DenseSlot,
+    params: Vec<T>,
+}
+
+/// What a critic forward pass keeps for its backward pass, sized for one batch size.
+#[derive(Clone, Debug)]
+pub struct CriticTape<T> {
+    n: usize,
+    /// `[hs; ha]`, (state_width + action_width) x n.
+    h: DMatrix<T>,
+    /// Joint layer output, joint_width x n.
+    j: DMatrix<T>,
+    /// Q, 1 x n.
+    q: DMatrix<T>,
+    dh: DMatrix<T>,
+    dj: DMatrix<T>,
+    dq: DMatrix<T>,
+}
+
+impl<T: Float> CriticTape<T> {
+    /// A tape for `spec` and batch size `n`.
+    pub fn new(spec: &CriticSpec, n: usize) -> Self {
+        let hw = spec.state_width + spec.action_width;
+        CriticTape {
+            n,
+            h: DMatrix::zeros(hw, n),
+            j: DMatrix::zeros(spec.joint_width, n),
+            q: DMatrix::zeros(1, n),
+            dh: DMatrix::zeros(hw, n),
+            dj: DMatrix::zeros(spec.joint_width, n),
+            dq: DMatrix::zeros(1, n),
+        }
+    }
+
+    fn ensure(&mut self, spec: &CriticSpec, n: usize) {
+        if self.n != n
+            || self.h.nrows() != spec.state_width + spec.action_width
+            || self.j.nrows() != spec.joint_width
+        {
+            *self = Self::new(spec, n);
+        }
+    }
+
+    /// Q of the last forward pass (1 x n).
+    pub fn q(&self) -> &DMatrix<T> {
+        &self.q
+    }
+
+    /// The batch size the tape is sized for.
+    pub fn batch_size(&self) -> usize {
+        self.n
+    }
+}
+
+impl<T: Float> Critic<T> {
+    /// A critic of this architecture with every parameter zero. Fails on a zero width.
+    pub fn zeros(spec: CriticSpec) -> Result<Self> {
+        spec.check()?;
+        let state = DenseSlot::at(0, spec.obs_dim, spec.state_width);
+        let action = DenseSlot::at(state.end(), spec.act_dim, spec.action_width);
+        let joint = DenseSlot::at(
+            action.end(),
+            spec.state_width + spec.action_width,
+            spec.joint_width,
+        );
+        let out = DenseSlot::at(joint.end(), spec.joint_width, 1);
+        Ok(Critic {
+            params: vec![T::zero(); out.end()],
+            spec,
+            state,
+            action,
+            joint,
+            out,
+        })
+    }
+
+    /// method.md initialisation: U(+-1/sqrt(fan_in)) (the joint layer's fan-in is the sum of the
+    /// branch widths), the output layer by `output` (U(+-3e-3) in method.md). Draw order: ws, bs,
+    /// wa, ba, wj, bj, wo, bo.
+    pub fn init(spec: CriticSpec, output: OutputInit, rng: &mut Rng) -> Result<Self> {
+        let mut c = Self::zeros(spec)?;
+        for (s, init) in [
+            (c.state, OutputInit::FanIn),
+            (c.action, OutputInit::FanIn),
+            (c.joint, OutputInit::FanIn),
+            (c.out, output),
+        ] {
+            fill_uniform(&mut c.params[s.w..s.end()], init, s.inp, rng);
+        }
+        Ok(c)
+    }
+
+    /// The architecture.
+    pub fn spec(&self) -> &CriticSpec {
+        &self.spec
+    }
+    /// All parameters: ws, bs, wa, ba, wj, bj, wo, bo (weights row-major `[out][in]`).
+    pub fn params(&self) -> &[T] {
+        &self.params
+    }
+    /// All parameters, mutable.
+    pub fn params_mut(&mut self) -> &mut [T] {
+        &mut self.params
+    }
+    /// Number of parameters.
+    pub fn num_params(&self) -> usize {
+        self.params.len()
+    }
+
+    /// The named tensors: `state.weight` `[state_width, obs_dim]`, `state.bias`, `action.*`,
+    /// `joint.weight` `[joint_width, state_width + action_width]` (state columns first),
+    /// `joint.bias`, `out.weight` `[1, joint_width]`, `out.bias` `[1]`.
+    pub fn tensors(&self) -> Vec<TensorSlot> {
+        let mut v = Vec::with_capacity(8);
+        for (name, s) in [
+            ("state", self.state),
+            ("action", self.action),
+            ("joint", self.joint),
+            ("out", self.out),
+        ] {
+            v.push(TensorSlot::new(
+                format!("{name}.weight"),
+                vec![s.out, s.inp],
+                s.w,
+            ));
+            v.push(TensorSlot::new(format!("{name}.bias"), vec![s.out], s.b));
+        }
+        v
+    }
+
+    /// A tape for batches of `n`.
+    pub fn tape(&self, n: usize) -> CriticTape<T> {
+        CriticTape::new(&self.spec, n)
+    }
+
+    /// Q(s, a) for a batch (`s` obs_dim x n, `a` act_dim x n); returns Q (1 x n), kept in `tape`.
+    pub fn forward<'t>(
+        &self,
+        s: &DMatrix<T>,
+        a: &DMatrix<T>,
+        tape: &'t mut CriticTape<T>,
+    ) -> &'t DMatrix<T> {
+        let n = s.ncols();
+        assert!(
+            s.nrows() == self.spec.obs_dim && a.nrows() == self.spec.act_dim && a.ncols() == n,
+            "critic input shapes: s {}x{}, a {}x{}",
+            s.nrows(),
+            s.ncols(),
+            a.nrows(),
+            a.ncols()
+        );
+        tape.ensure(&self.spec, n);
+        let act = self.spec.activation;
+        let hw = self.joint.inp;
+        let sw = self.spec.state_width;
+        let p = &self.params;
+        {
+            let h = tape.h.as_mut_slice();
+            dense_forward(
+                p,
+                self.state,
+                act,
+                Mat::col_major(s.as_slice(), s.nrows(), n),
+                MatMut::new(h, sw, n, 1, hw),
+            );
+            dense_forward(
+                p,
+                self.action,
+                act,
+                Mat::col_major(a.as_slice(), a.nrows(), n),
+                MatMut::new(&mut h[sw..], self.spec.action_width, n, 1, hw),
+            );
+        }
+        dense_forward(
+            p,
+            self.joint,
+            act,
+            Mat::col_major(tape.h.as_slice(), hw, n),
+            MatMut::col_major(tape.j.as_mut_slice(), self.spec.joint_width, n),
+        );
+        dense_forward(
+            p,
+            self.out,
+            Activation::Identity,
+            Mat::col_major(tape.j.as_slice(), self.spec.joint_width, n),
+            MatMut::col_major(tape.q.as_mut_slice(), 1, n),
+        );
+        &tape.q
+    }
+
+    /// Backward pass after [`Critic::forward`] on the same `s`, `a`: given `dq` = dL/dQ per
+    /// sample (length n), writes dL/dparams into `grad` if given (overwritten, length
+    /// [`Critic::num_params`]), dL/ds into `ds` (obs_dim x n) and dL/da into `da` (act_dim x
+    /// n) if given. With `dq` all ones the results are the gradients of sum(Q).
+    #[allow(clippy::too_many_arguments)]
+    pub fn backward(
+        &self,
+        s: &DMatrix<T>,
+        a: &DMatrix<T>,
+        tape: &mut CriticTape<T>,
+        dq: &[T],
+        mut grad: Option<&mut [T]>,
+        ds: Option<&mut DMatrix<T>>,
+        da: Option<&mut DMatrix<T>>,
+    ) {
+        let n = s.ncols();
+        assert!(
+            tape.n == n && dq.len() == n,
+            "critic backward: shapes differ from the forward pass"
+        );
+        if let Some(g) = grad.as_deref() {
+            assert_eq!(
+                g.len(),
+                self.params.len(),
+                "critic backward: gradient buffer has the wrong length"
+            );
+        }
+        let act = self.spec.activation;
+        let (sw, aw, jw) = (
+            self.spec.state_width,
+            self.spec.action_width,
+            self.spec.joint_width,
+        );
+        let hw = sw + aw;
+        let p = &self.params;
+        tape.dq.as_mut_slice().copy_from_slice(dq);
+        dense_backward(
+            p,
+            self.out,
+            Activation::Identity,
+            Mat::col_major(tape.j.as_slice(), jw, n),
+            Mat::col_major(tape.q.as_slice(), 1, n),
+            MatMut::col_major(tape.dq.as_mut_slice(), 1, n),
+            grad.as_deref_mut(),
+            Some(MatMut::col_major(tape.dj.as_mut_slice(), jw, n)),
+        );
+        dense_backward(
+            p,
+            self.joint,
+            act,
+            Mat::col_major(tape.h.as_slice(), hw, n),
+            Mat::col_major(tape.j.as_slice(), jw, n),
+            MatMut::col_major(tape.dj.as_mut_slice(), jw, n),
+            grad.as_deref_mut(),
+            Some(MatMut::col_major(tape.dh.as_mut_slice(), hw, n)),
+        );
+        let h = tape.h.as_slice();
+        let dh = tape.dh.as_mut_slice();
+        if let Some(d) = ds.as_deref() {
+            assert!(
+                d.nrows() == self.spec.obs_dim && d.ncols() == n,
+                "critic backward: ds has the wrong shape"
+            );
+        }
+        if let Some(d) = da.as_deref() {
+            assert!(
+                d.nrows() == self.spec.act_dim && d.ncols() == n,
+                "critic backward: da has the wrong shape"
+            );
+        }
+        // The state branch is needed for its weights or for ds; the action branch likewise.
+        if grad.is_some() || ds.is_some() {
+            dense_backward(
+                p,
+                self.state,
+                act,
+                Mat::col_major(s.as_slice(), self.spec.obs_dim, n),
+                Mat::new(h, sw, n, 1, hw),
+                MatMut::new(&mut dh[..], sw, n, 1, hw),
+                grad.as_deref_mut(),
+                ds.map(|d| MatMut::col_major(d.as_mut_slice(), self.spec.obs_dim, n)),
+            );
+        }
+        if grad.is_some() || da.is_some() {
+            dense_backward(
+                p,
+                self.action,
+                act,
+                Mat::col_major(a.as_slice(), self.spec.act_dim, n),
+                Mat::new(&h[sw..], aw, n, 1, hw),
+                MatMut::new(&mut dh[sw..], aw, n, 1, hw),
+                grad,
+                da.map(|d| MatMut::col_major(d.as_mut_slice(), self.spec.act_dim, n)),
+            );
+        }
+    }
+
+    /// Hard copy of `other`'s parameters. Panics if the architectures differ.
+    pub fn copy_from(&mut self, other: &Critic<T>) {
+        assert_eq!(
+            self.spec, other.spec,
+            "copy between different critic architectures"
+        );
+        self.params.copy_from_slice(&other.params);
+    }
+
+    /// Soft update towards `online`: `self <- tau online + (1 - tau) self`.
+    /// Panics if the architectures differ.
+    pub fn soft_update_from(&mut self, online: &Critic<T>, tau: f64) {
+        assert_eq!(
+            self.spec, online.spec,
+            "soft update between different critic architectures"
+        );
+        soft_update(&mut self.params, &online.params, T::of_f64(tau));
+    }
+
+    /// Write this critic's tensors under `prefix` (`{prefix}.state.weight`, ...) and its
+    /// architecture as metadata `{prefix}.arch` (JSON).
+    pub fn save_to(&self, set: &mut TensorSet, prefix: &str) -> Result<()> {
+        set.insert_flat(prefix, &self.tensors(), &self.params)?;
+        let mut arch = serde_json::to_value(&self.spec)
+            .map_err(|e| Error::Model(format!("critic architecture: {e}")))?;
+        arch["kind"] = serde_json::Value::from("critic");
+        set.set_meta(&format!("{prefix}.arch"), arch.to_string());
+        Ok(())
+    }
+
+    /// A critic built from the architecture and tensors stored under `prefix`.
+    pub fn load_from(set: &TensorSet, prefix: &str) -> Result<Critic<T>> {
+        let spec = read_critic_spec(set, prefix)?;
+        let mut c = Self::zeros(spec)
+            .map_err(|e| Error::Model(format!("{}: `{prefix}`: {e}", set.origin())))?;
+        set.read_flat(prefix, &c.tensors(), &mut c.params)?;
+        Ok(c)
+    }
+
+    /// Load the tensors under `prefix` into this critic, checking the stored architecture.
+    pub fn load_into(&mut self, set: &TensorSet, prefix: &str) -> Result<()> {
+        let spec = read_critic_spec(set, prefix)?;
+        if spec != self.spec {
+            return Err(Error::Model(format!(
+                "{}: `{prefix}` is a critic {spec:?}, expected {:?}",
+                set.origin(),
+                self.spec
+            )));
+        }
+        set.read_flat(prefix, &self.tensors(), &mut self.params)
+    }
+}
+
+/// The critic architecture recorded under `prefix`.
+fn read_critic_spec(set: &TensorSet, prefix: &str) -> Result<CriticSpec> {
+    let key = format!("{prefix}.arch");
+    let raw = set.require_meta(&key)?;
+    let bad = |e: String| {
+        Error::Model(format!(
+            "{}: metadata `{key}` is not a critic architecture: {e}",
+            set.origin()
+        ))
+    };
+    let mut v: serde_json::Value = serde_json::from_str(raw).map_err(|e| bad(e.to_string()))?;
+    let kind = v
+        .get("kind")
+        .and_then(|k| k.as_str())
+        .unwrap_or("")
+        .to_string();
+    if kind != "critic" {
+        return Err(Error::Model(format!(
+            "{}: `{prefix}` is a `{kind}`, expected a critic",
+            set.origin()
+        )));
+    }
+    if let Some(o) = v.as_object_mut() {
+        o.remove("kind");
+    }
+    serde_json::from_value(v).map_err(|e| bad(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::seeding;
+
+    #[test]
+    fn layout_and_init() {
+        let mut rng = seeding::stream(2, "critic");
+        let c: Critic<f64> = Critic::init(
+            CriticSpec::method(16, 4),
+            OutputInit::Uniform(3e-3),
+            &mut rng,
+        )
+        .expect("valid");
+        assert_eq!(
+            c.num_params(),
+            16 * 64 + 64 + 4 * 64 + 64 + 128 * 64 + 64 + 64 + 1
+        );
+        let t = c.tensors();
+        assert_eq!(t[4].name, "joint.weight");
+        assert_eq!(t[4].shape, vec![64, 128]);
+        assert!(c.params()[c.out.w..].iter().all(|w| w.abs() <= 3e-3));
+        // Joint fan-in is 128.
+        assert!(
+            c.params()[c.joint.w..c.joint.b]
+                .iter()
+                .all(|w| w.abs() <= 1.0 / 128f64.sqrt())
+        );
+        let mut bad = CriticSpec::method(16, 4);
+        bad.joint_width = 0;
+        assert!(Critic::<f32>::zeros(bad).is_err());
+    }
+}

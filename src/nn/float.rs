@@ -1,0 +1,408 @@
+//! The float types the networks run in: [`Float`], implemented for `f32` and `f64` only.
+//!
+//! The network code is generic over [`Float`], so training can run in [`crate::nn::Real`] while
+//! the golden tests run in f64. The trait carries what differs between the two widths: the
+//! conversions from and to f64, the little-endian byte form used on disk, the GEMM entry point
+//! (matrixmultiply's `sgemm` or `dgemm`) and a fast, vectorisable `tanh`.
+//!
+//! The `tanh` here is not the C library's: that one costs about 20 ns a call and cannot be
+//! vectorised, which would make it the largest cost of a training update. This one is
+//! branch-free (so the compiler vectorises the loops over it), accurate to a few units in the
+//! last place (about 2e-16 relative in f64, 3e-7 in f32; tested against `f64::tanh`), and
+//! propagates NaN. Touches nothing else.
+
+use std::fmt::Debug;
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for f32 {}
+    impl Sealed for f64 {}
+}
+
+/// A float type the networks can run in: `f32` or `f64`.
+pub trait Float:
+    nalgebra::RealField + Copy + Default + Debug + Send + Sync + sealed::Sealed + 'static
+{
+    /// The type's name as written in file metadata: `"f32"` or `"f64"`.
+    const NAME: &'static str;
+    /// Size of one value in bytes.
+    const BYTES: usize;
+
+    /// The nearest value of this type to `x`.
+    fn of_f64(x: f64) -> Self;
+    /// This value as f64 (exact).
+    fn as_f64(self) -> f64;
+    /// Append the little-endian bytes of `values` to `out`.
+    fn encode_le(values: &[Self], out: &mut Vec<u8>);
+    /// Decode little-endian bytes (`bytes.len()` a multiple of [`Float::BYTES`]).
+    fn decode_le(bytes: &[u8]) -> Vec<Self>;
+    /// tanh of one value (the vectorisable approximation described in the module doc).
+    fn fast_tanh(self) -> Self;
+    /// `xs[i] <- tanh(xs[i])` for every element.
+    fn tanh_in_place(xs: &mut [Self]);
+
+    /// `C <- alpha A B + beta C` for strided matrices: A is m x k, B is k x n, C is m x n, with
+    /// element (i, j) of A at `a + i rsa + j csa` (likewise B and C). C is not read when beta is
+    /// zero.
+    ///
+    /// # Safety
+    /// Every element addressed must lie inside a live allocation, and C must not overlap A or B.
+    #[allow(clippy::too_many_arguments)]
+    #[doc(hidden)]
+    unsafe fn gemm_raw(
+        m: usize,
+        k: usize,
+        n: usize,
+        alpha: Self,
+        a: *const Self,
+        rsa: isize,
+        csa: isize,
+        b: *const Self,
+        rsb: isize,
+        csb: isize,
+        beta: Self,
+        c: *mut Self,
+        rsc: isize,
+        csc: isize,
+    );
+}
+
+/// tanh(|x|) = -e / (2 + e) with e = expm1(-2|x|), computed as 2^k p(r) + (2^k - 1) so that no
+/// cancellation occurs; the f32 and f64 versions differ only in constants and degree.
+macro_rules! fast_tanh_body {
+    ($x:expr, $t:ty, $bits:ty, $sbits:ty, $mant:expr, $bias:expr, $clamp:expr,
+     $shifter:expr, $ln2_hi:expr, $ln2_lo:expr, $coeffs:expr) => {{
+        let x: $t = $x;
+        let ax = x.abs();
+        // tanh rounds to 1 beyond the clamp; NaN also takes this branch and is restored below.
+        let ax = if ax < $clamp { ax } else { $clamp };
+        let y = -2.0 * ax;
+        // k = round(y / ln 2) by the shifter trick (vectorisable, unlike `round`).
+        let kf = (y * std::f64::consts::LOG2_E as $t + $shifter) - $shifter;
+        let r = (y - kf * $ln2_hi) - kf * $ln2_lo;
+        // expm1(r) = r (1 + r/2 + r^2/6 + ...), |r| <= ln2 / 2; Horner from the top term.
+        let coeffs: &[$t] = &$coeffs;
+        let mut p: $t = 0.0;
+        for &c in coeffs.iter().rev() {
+            p = p * r + c;
+        }
+        let p = p * r;
+        let two_k = <$t>::from_bits((((kf as $sbits) + $bias) as $bits) << $mant);
+        let e = two_k * p + (two_k - 1.0);
+        let t = (-e / (2.0 + e)).copysign(x);
+        if x.is_nan() { x } else { t }
+    }};
+}
+
+/// Reciprocal factorials 1/1!, 1/2!, ... 1/n! as coefficient lists.
+macro_rules! inv_fact {
+    (f32) => {
+        [
+            1.0,
+            1.0 / 2.0,
+            1.0 / 6.0,
+            1.0 / 24.0,
+            1.0 / 120.0,
+            1.0 / 720.0,
+            1.0 / 5040.0,
+        ]
+    };
+    (f64) => {
+        [
+            1.0,
+            1.0 / 2.0,
+            1.0 / 6.0,
+            1.0 / 24.0,
+            1.0 / 120.0,
+            1.0 / 720.0,
+            1.0 / 5040.0,
+            1.0 / 40320.0,
+            1.0 / 362880.0,
+            1.0 / 3628800.0,
+            1.0 / 39916800.0,
+            1.0 / 479001600.0,
+            1.0 / 6227020800.0,
+        ]
+    };
+}
+
+#[inline(always)]
+fn tanh_f32(x: f32) -> f32 {
+    // Degree 7 for f32: truncation error below 2e-8 relative on |r| <= ln2/2.
+    fast_tanh_body!(
+        x,
+        f32,
+        u32,
+        i32,
+        23,
+        127,
+        9.0f32,
+        12_582_912.0f32,
+        355.0f32 / 512.0,
+        -2.121_944_4e-4f32,
+        inv_fact!(f32)
+    )
+}
+
+#[inline(always)]
+fn tanh_f64(x: f64) -> f64 {
+    // Degree 13 for f64: truncation error below 2e-17 relative on |r| <= ln2/2.
+    fast_tanh_body!(
+        x,
+        f64,
+        u64,
+        i64,
+        52,
+        1023,
+        20.0f64,
+        6_755_399_441_055_744.0f64,
+        6.931_471_803_691_238e-1f64,
+        1.908_214_929_270_587_7e-10f64,
+        inv_fact!(f64)
+    )
+}
+
+#[inline(always)]
+fn tanh_loop_f32(xs: &mut [f32]) {
+    for x in xs {
+        *x = tanh_f32(*x);
+    }
+}
+
+#[inline(always)]
+fn tanh_loop_f64(xs: &mut [f64]) {
+    for x in xs {
+        *x = tanh_f64(*x);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn tanh_loop_f32_avx2(xs: &mut [f32]) {
+    tanh_loop_f32(xs)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn tanh_loop_f64_avx2(xs: &mut [f64]) {
+    tanh_loop_f64(xs)
+}
+
+/// True when the running CPU has AVX2 (checked once, then cached by std).
+#[inline]
+pub(crate) fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+impl Float for f32 {
+    const NAME: &'static str = "f32";
+    const BYTES: usize = 4;
+
+    #[inline]
+    fn of_f64(x: f64) -> Self {
+        x as f32
+    }
+    #[inline]
+    fn as_f64(self) -> f64 {
+        f64::from(self)
+    }
+    fn encode_le(values: &[Self], out: &mut Vec<u8>) {
+        out.reserve(values.len() * 4);
+        for v in values {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    fn decode_le(bytes: &[u8]) -> Vec<Self> {
+        bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    }
+    #[inline]
+    fn fast_tanh(self) -> Self {
+        tanh_f32(self)
+    }
+    fn tanh_in_place(xs: &mut [Self]) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: the CPU supports AVX2 (checked above).
+            unsafe { tanh_loop_f32_avx2(xs) };
+            return;
+        }
+        tanh_loop_f32(xs)
+    }
+    unsafe fn gemm_raw(
+        m: usize,
+        k: usize,
+        n: usize,
+        alpha: Self,
+        a: *const Self,
+        rsa: isize,
+        csa: isize,
+        b: *const Self,
+        rsb: isize,
+        csb: isize,
+        beta: Self,
+        c: *mut Self,
+        rsc: isize,
+        csc: isize,
+    ) {
+        // SAFETY: forwarded from the caller's contract.
+        unsafe {
+            matrixmultiply::sgemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc)
+        }
+    }
+}
+
+impl Float for f64 {
+    const NAME: &'static str = "f64";
+    const BYTES: usize = 8;
+
+    #[inline]
+    fn of_f64(x: f64) -> Self {
+        x
+    }
+    #[inline]
+    fn as_f64(self) -> f64 {
+        self
+    }
+    fn encode_le(values: &[Self], out: &mut Vec<u8>) {
+        out.reserve(values.len() * 8);
+        for v in values {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    fn decode_le(bytes: &[u8]) -> Vec<Self> {
+        bytes
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+            .collect()
+    }
+    #[inline]
+    fn fast_tanh(self) -> Self {
+        tanh_f64(self)
+    }
+    fn tanh_in_place(xs: &mut [Self]) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: the CPU supports AVX2 (checked above).
+            unsafe { tanh_loop_f64_avx2(xs) };
+            return;
+        }
+        tanh_loop_f64(xs)
+    }
+    unsafe fn gemm_raw(
+        m: usize,
+        k: usize,
+        n: usize,
+        alpha: Self,
+        a: *const Self,
+        rsa: isize,
+        csa: isize,
+        b: *const Self,
+        rsb: isize,
+        csb: isize,
+        beta: Self,
+        c: *mut Self,
+        rsc: isize,
+        csc: isize,
+    ) {
+        // SAFETY: forwarded from the caller's contract.
+        unsafe {
+            matrixmultiply::dgemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points covering small, moderate, large and saturated arguments of both signs.
+    fn grid() -> Vec<f64> {
+        let mut xs = vec![
+            0.0, -0.0, 1e-300, 1e-30, 1e-10, 1e-5, 0.3465, 0.3466, 19.0, 25.0, 1e6,
+        ];
+        let mut x = -22.0;
+        while x < 22.0 {
+            xs.push(x);
+            x += 0.000_37;
+        }
+        let neg: Vec<f64> = xs.iter().map(|x| -x).collect();
+        xs.extend(neg);
+        xs
+    }
+
+    #[test]
+    fn tanh_f64_is_accurate_to_a_few_ulp() {
+        let mut worst = 0.0f64;
+        for x in grid() {
+            let exact = x.tanh();
+            let got = tanh_f64(x);
+            let rel = if exact == 0.0 {
+                got.abs()
+            } else {
+                ((got - exact) / exact).abs()
+            };
+            worst = worst.max(rel);
+            assert_eq!(
+                got.is_sign_negative(),
+                exact.is_sign_negative(),
+                "sign at {x}"
+            );
+        }
+        assert!(worst < 5e-16, "worst relative error {worst:e}");
+    }
+
+    #[test]
+    fn tanh_f32_is_accurate_to_a_few_ulp() {
+        let mut worst = 0.0f64;
+        for x in grid() {
+            let xf = x as f32;
+            let exact = f64::from(xf).tanh();
+            let got = f64::from(tanh_f32(xf));
+            let rel = if exact == 0.0 {
+                got.abs()
+            } else {
+                ((got - exact) / exact).abs()
+            };
+            worst = worst.max(rel);
+        }
+        assert!(
+            worst < 4.0 * f64::from(f32::EPSILON),
+            "worst relative error {worst:e}"
+        );
+    }
+
+    #[test]
+    fn tanh_propagates_nan_and_saturates() {
+        assert!(tanh_f64(f64::NAN).is_nan());
+        assert!(tanh_f32(f32::NAN).is_nan());
+        assert_eq!(tanh_f64(f64::INFINITY), 1.0);
+        assert_eq!(tanh_f64(f64::NEG_INFINITY), -1.0);
+        assert_eq!(tanh_f32(f32::INFINITY), 1.0);
+        let mut v = vec![0.5f32, f32::NAN, -3.0];
+        f32::tanh_in_place(&mut v);
+        assert!(v[1].is_nan());
+        assert_eq!(v[0], tanh_f32(0.5));
+    }
+
+    #[test]
+    fn bytes_round_trip() {
+        let v = [1.5f32, -0.0, f32::MAX];
+        let mut b = Vec::new();
+        f32::encode_le(&v, &mut b);
+        assert_eq!(<f32 as Float>::decode_le(&b), v);
+        let w = [1.0e-300f64, -2.5];
+        let mut b = Vec::new();
+        f64::encode_le(&w, &mut b);
+        assert_eq!(<f64 as Float>::decode_le(&b), w);
+    }
+}

@@ -1,0 +1,471 @@
+//! Multilayer perceptrons: the actor (16-64-64-64-4, tanh) and the watcher's gain net
+//! (16-32-32-32-7, tanh hidden, linear output), method.md section 2.2.
+//!
+//! An [`Mlp`] is a list of dense layers `y = act(W x + b)` with its parameters in one flat
+//! vector (each weight row-major `[out][in]`, then its bias), so that Adam, target copies and
+//! soft updates are single loops. [`Mlp::forward`] runs a batch (one sample per column) and
+//! keeps every layer's output in an [`MlpTape`]; [`Mlp::backward`] turns an upstream gradient
+//! into weight, bias and input gradients. Initialisation draws from a passed-in
+//! [`crate::seeding::Rng`]. Touches [`crate::nn::kernels`] and [`crate::nn::store`] (files).
+
+use nalgebra::DMatrix;
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::nn::float::Float;
+use crate::nn::kernels::{DenseSlot, Mat, MatMut, dense_backward, dense_forward, soft_update};
+use crate::nn::store::{TensorSet, TensorSlot};
+use crate::nn::{Activation, OutputInit};
+use crate::seeding::Rng;
+
+/// The architecture of an MLP: layer widths (input first) and one activation per layer.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MlpSpec {
+    /// Widths, input first: `[16, 64, 64, 64, 4]` is three hidden layers of 64.
+    pub sizes: Vec<usize>,
+    /// One activation per layer (`sizes.len() - 1` of them).
+    pub activations: Vec<Activation>,
+}
+
+impl MlpSpec {
+    /// A checked architecture: at least one layer, no zero width, one activation per layer.
+    pub fn new(sizes: Vec<usize>, activations: Vec<Activation>) -> Result<MlpSpec> {
+        if sizes.len() < 2 || sizes.contains(&0) || activations.len() != sizes.len() - 1 {
+            return Err(Error::Model(format!(
+                "invalid MLP architecture: sizes {sizes:?} with {} activations",
+                activations.len()
+            )));
+        }
+        Ok(MlpSpec { sizes, activations })
+    }
+
+    /// `inp -> hidden... -> out` with `hidden_act` on the hidden layers and `out_act` on the last.
+    pub fn stack(
+        inp: usize,
+        hidden: &[usize],
+        out: usize,
+        hidden_act: Activation,
+        out_act: Activation,
+    ) -> MlpSpec {
+        let mut sizes = vec![inp];
+        sizes.extend_from_slice(hidden);
+        sizes.push(out);
+        let mut activations = vec![hidden_act; hidden.len()];
+        activations.push(out_act);
+        MlpSpec { sizes, activations }
+    }
+
+    /// The method.md actor: `obs -> 64 -> 64 -> 64 -> act`, tanh everywhere.
+    pub fn actor(obs_dim: usize, act_dim: usize) -> MlpSpec {
+        Self::stack(
+            obs_dim,
+            &[64, 64, 64],
+            act_dim,
+            Activation::Tanh,
+            Activation::Tanh,
+        )
+    }
+
+    /// The method.md watcher gain net: `obs -> 32 -> 32 -> 32 -> gains`, tanh hidden, linear out.
+    pub fn gain_net(obs_dim: usize, gains: usize) -> MlpSpec {
+        Self::stack(
+            obs_dim,
+            &[32, 32, 32],
+            gains,
+            Activation::Tanh,
+            Activation::Identity,
+        )
+    }
+
+    /// Number of layers.
+    pub fn depth(&self) -> usize {
+        self.activations.len()
+    }
+    /// Input width.
+    pub fn input_dim(&self) -> usize {
+        self.sizes[0]
+    }
+    /// Output width.
+    pub fn output_dim(&self) -> usize {
+        self.sizes[self.sizes.len() - 1]
+    }
+}
+
+/// An MLP with parameters of type `T`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mlp<T> {
+    spec: MlpSpec,
+    layers: Vec<DenseSlot>,
+    params: Vec<T>,
+}
+
+/// Everything a batch forward pass keeps for the backward pass, sized for one batch size.
+/// Resized (the only allocation) when a batch of another size comes.
+#[derive(Clone, Debug)]
+pub struct MlpTape<T> {
+    n: usize,
+    /// Output of each layer, `sizes[l + 1]` x n.
+    outs: Vec<DMatrix<T>>,
+    /// Gradient scratch of each layer's output, same shapes.
+    grads: Vec<DMatrix<T>>,
+}
+
+impl<T: Float> MlpTape<T> {
+    /// A tape for `spec` and batch size `n`.
+    pub fn new(spec: &MlpSpec, n: usize) -> Self {
+        let outs: Vec<DMatrix<T>> = spec.sizes[1..]
+            .iter()
+            .map(|&w| DMatrix::zeros(w, n))
+            .collect();
+        MlpTape {
+            n,
+            grads: outs.clone(),
+            outs,
+        }
+    }
+
+    fn ensure(&mut self, spec: &MlpSpec, n: usize) {
+        if self.n != n
+            || self.outs.len() != spec.depth()
+            || self
+                .outs
+                .iter()
+                .zip(&spec.sizes[1..])
+                .any(|(o, w)| o.nrows() != *w)
+        {
+            *self = Self::new(spec, n);
+        }
+    }
+
+    /// The last forward pass's output (out x n).
+    pub fn output(&self) -> &DMatrix<T> {
+        &self.outs[self.outs.len() - 1]
+    }
+
+    /// The batch size the tape is sized for.
+    pub fn batch_size(&self) -> usize {
+        self.n
+    }
+}
+
+impl<T: Float> Mlp<T> {
+    /// An MLP of this architecture with every parameter zero.
+    pub fn zeros(spec: MlpSpec) -> Self {
+        let mut layers = Vec::with_capacity(spec.depth());
+        let mut off = 0;
+        for l in 0..spec.depth() {
+            let s = DenseSlot::at(off, spec.sizes[l], spec.sizes[l + 1]);
+            off = s.end();
+            layers.push(s);
+        }
+        Mlp {
+            spec,
+            layers,
+            params: vec![T::zero(); off],
+        }
+    }
+
+    /// method.md initialisation: every weight and bias U(+-1/sqrt(fan_in)), except the output
+    /// layer, set by `output`. Draws layer by layer, weights in `[out][in]` order, then biases.
+    pub fn init(spec: MlpSpec, output: OutputInit, rng: &mut Rng) -> Self {
+        let mut net = Self::zeros(spec);
+        let last = net.layers.len() - 1;
+        for (l, s) in net.layers.clone().into_iter().enumerate() {
+            let init = if l == last { output } else { OutputInit::FanIn };
+            fill_uniform(&mut net.params[s.w..s.end()], init, s.inp, rng);
+        }
+        net
+    }
+
+    /// The architecture.
+    pub fn spec(&self) -> &MlpSpec {
+        &self.spec
+    }
+    /// Input width.
+    pub fn input_dim(&self) -> usize {
+        self.spec.input_dim()
+    }
+    /// Output width.
+    pub fn output_dim(&self) -> usize {
+        self.spec.output_dim()
+    }
+    /// All parameters, layer by layer: weight (row-major `[out][in]`) then bias.
+    pub fn params(&self) -> &[T] {
+        &self.params
+    }
+    /// All parameters, mutable (same layout as [`Mlp::params`]).
+    pub fn params_mut(&mut self) -> &mut [T] {
+        &mut self.params
+    }
+    /// Number of parameters.
+    pub fn num_params(&self) -> usize {
+        self.params.len()
+    }
+    /// Layer `l`'s weight, row-major `[out][in]`.
+    pub fn weight(&self, l: usize) -> &[T] {
+        let s = self.layers[l];
+        &self.params[s.w..s.b]
+    }
+    /// Layer `l`'s weight, mutable.
+    pub fn weight_mut(&mut self, l: usize) -> &mut [T] {
+        let s = self.layers[l];
+        &mut self.params[s.w..s.b]
+    }
+    /// Layer `l`'s bias.
+    pub fn bias(&self, l: usize) -> &[T] {
+        let s = self.layers[l];
+        &self.params[s.b..s.end()]
+    }
+    /// Layer `l`'s bias, mutable.
+    pub fn bias_mut(&mut self, l: usize) -> &mut [T] {
+        let s = self.layers[l];
+        &mut self.params[s.b..s.end()]
+    }
+
+    /// The named tensors of the flat parameter vector: `layers.{l}.weight` `[out, in]` and
+    /// `layers.{l}.bias` `[out]`. Also the layout of gradients and Adam moments.
+    pub fn tensors(&self) -> Vec<TensorSlot> {
+        let mut v = Vec::with_capacity(2 * self.layers.len());
+        for (l, s) in self.layers.iter().enumerate() {
+            v.push(TensorSlot::new(
+                format!("layers.{l}.weight"),
+                vec![s.out, s.inp],
+                s.w,
+            ));
+            v.push(TensorSlot::new(
+                format!("layers.{l}.bias"),
+                vec![s.out],
+                s.b,
+            ));
+        }
+        v
+    }
+
+    /// A tape for batches of `n`.
+    pub fn tape(&self, n: usize) -> MlpTape<T> {
+        MlpTape::new(&self.spec, n)
+    }
+
+    /// Forward pass of the batch `x` (input_dim x n); returns the output (output_dim x n),
+    /// which stays in `tape` with every hidden output. Panics if `x` has the wrong row count.
+    pub fn forward<'t>(&self, x: &DMatrix<T>, tape: &'t mut MlpTape<T>) -> &'t DMatrix<T> {
+        assert_eq!(x.nrows(), self.input_dim(), "MLP input has the wrong width");
+        let n = x.ncols();
+        tape.ensure(&self.spec, n);
+        for (l, s) in self.layers.iter().enumerate() {
+            let (before, rest) = tape.outs.split_at_mut(l);
+            let input = if l == 0 {
+                Mat::col_major(x.as_slice(), s.inp, n)
+            } else {
+                Mat::col_major(before[l - 1].as_slice(), s.inp, n)
+            };
+            let y = MatMut::col_major(rest[0].as_mut_slice(), s.out, n);
+            dense_forward(&self.params, *s, self.spec.activations[l], input, y);
+        }
+        tape.output()
+    }
+
+    /// Backward pass after [`Mlp::forward`] on the same `x`: given `dy` = dL/dy (output_dim x
+    /// n), writes dL/dparams into `grad` (overwritten; length [`Mlp::num_params`], same layout
+    /// as the parameters) and, if `dx` is given (input_dim x n), dL/dx.
+    pub fn backward(
+        &self,
+        x: &DMatrix<T>,
+        tape: &mut MlpTape<T>,
+        dy: &DMatrix<T>,
+        grad: &mut [T],
+        dx: Option<&mut DMatrix<T>>,
+    ) {
+        let n = x.ncols();
+        let depth = self.layers.len();
+        assert!(
+            tape.n == n && dy.ncols() == n && dy.nrows() == self.output_dim(),
+            "MLP backward: shapes differ from the forward pass"
+        );
+        assert_eq!(
+            grad.len(),
+            self.params.len(),
+            "MLP backward: gradient buffer has the wrong length"
+        );
+        tape.grads[depth - 1].copy_from(dy);
+        let mut dx = dx;
+        if let Some(d) = dx.as_deref() {
+            assert!(
+                d.nrows() == self.input_dim() && d.ncols() == n,
+                "MLP backward: dx has the wrong shape"
+            );
+        }
+        for l in (0..depth).rev() {
+            let s = self.layers[l];
+            let (gbefore, grest) = tape.grads.split_at_mut(l);
+            let input = if l == 0 {
+                Mat::col_major(x.as_slice(), s.inp, n)
+            } else {
+                Mat::col_major(tape.outs[l - 1].as_slice(), s.inp, n)
+            };
+            let y = Mat::col_major(tape.outs[l].as_slice(), s.out, n);
+            let dyl = MatMut::col_major(grest[0].as_mut_slice(), s.out, n);
+            let dxl = if l > 0 {
+                Some(MatMut::col_major(gbefore[l - 1].as_mut_slice(), s.inp, n))
+            } else {
+                dx.as_deref_mut()
+                    .map(|d| MatMut::col_major(d.as_mut_slice(), s.inp, n))
+            };
+            dense_backward(
+                &self.params,
+                s,
+                self.spec.activations[l],
+                input,
+                y,
+                dyl,
+                Some(&mut *grad),
+                dxl,
+            );
+        }
+    }
+
+    /// Hard copy of `other`'s parameters (a target network's initialisation).
+    /// Panics if the architectures differ.
+    pub fn copy_from(&mut self, other: &Mlp<T>) {
+        assert_eq!(
+            self.spec, other.spec,
+            "copy between different MLP architectures"
+        );
+        self.params.copy_from_slice(&other.params);
+    }
+
+    /// Soft update towards `online`: `self <- tau online + (1 - tau) self`.
+    /// Panics if the architectures differ.
+    pub fn soft_update_from(&mut self, online: &Mlp<T>, tau: f64) {
+        assert_eq!(
+            self.spec, online.spec,
+            "soft update between different MLP architectures"
+        );
+        soft_update(&mut self.params, &online.params, T::of_f64(tau));
+    }
+
+    /// Write this network's tensors as `{prefix}.layers.{l}.weight` / `.bias` and its
+    /// architecture as metadata `{prefix}.arch` (JSON: kind, sizes, activations).
+    pub fn save_to(&self, set: &mut TensorSet, prefix: &str) -> Result<()> {
+        set.insert_flat(prefix, &self.tensors(), &self.params)?;
+        let arch = serde_json::json!({ "kind": "mlp", "sizes": self.spec.sizes, "activations": self.spec.activations });
+        set.set_meta(&format!("{prefix}.arch"), arch.to_string());
+        Ok(())
+    }
+
+    /// An MLP built from the architecture and tensors stored under `prefix`.
+    pub fn load_from(set: &TensorSet, prefix: &str) -> Result<Mlp<T>> {
+        let spec = read_mlp_spec(set, prefix)?;
+        let mut net = Self::zeros(spec);
+        set.read_flat(prefix, &net.tensors(), &mut net.params)?;
+        Ok(net)
+    }
+
+    /// Load the tensors stored under `prefix` into this network, checking that the stored
+    /// architecture is this one.
+    pub fn load_into(&mut self, set: &TensorSet, prefix: &str) -> Result<()> {
+        let spec = read_mlp_spec(set, prefix)?;
+        if spec != self.spec {
+            return Err(Error::Model(format!(
+                "{}: `{prefix}` is an MLP {:?} {:?}, expected {:?} {:?}",
+                set.origin(),
+                spec.sizes,
+                spec.activations,
+                self.spec.sizes,
+                self.spec.activations
+            )));
+        }
+        set.read_flat(prefix, &self.tensors(), &mut self.params)
+    }
+}
+
+/// The MLP architecture recorded under `prefix`.
+fn read_mlp_spec(set: &TensorSet, prefix: &str) -> Result<MlpSpec> {
+    let key = format!("{prefix}.arch");
+    let raw = set.require_meta(&key)?;
+    #[derive(Deserialize)]
+    struct Arch {
+        kind: String,
+        sizes: Vec<usize>,
+        activations: Vec<Activation>,
+    }
+    let arch: Arch = serde_json::from_str(raw).map_err(|e| {
+        Error::Model(format!(
+            "{}: metadata `{key}` is not an MLP architecture: {e}",
+            set.origin()
+        ))
+    })?;
+    if arch.kind != "mlp" {
+        return Err(Error::Model(format!(
+            "{}: `{prefix}` is a `{}`, expected an mlp",
+            set.origin(),
+            arch.kind
+        )));
+    }
+    MlpSpec::new(arch.sizes, arch.activations)
+        .map_err(|e| Error::Model(format!("{}: `{prefix}`: {e}", set.origin())))
+}
+
+/// Fill one layer's parameters (weight then bias) by `init`, `fan_in` the layer's input width.
+pub(crate) fn fill_uniform<T: Float>(p: &mut [T], init: OutputInit, fan_in: usize, rng: &mut Rng) {
+    let limit = match init {
+        OutputInit::FanIn => 1.0 / (fan_in as f64).sqrt(),
+        OutputInit::Uniform(l) => l,
+        OutputInit::Zeros => {
+            p.fill(T::zero());
+            return;
+        }
+    };
+    for x in p {
+        *x = T::of_f64((2.0 * rng.random::<f64>() - 1.0) * limit);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::seeding;
+
+    #[test]
+    fn init_respects_limits_and_zero_output() {
+        let mut rng = seeding::stream(1, "nn");
+        let net: Mlp<f64> = Mlp::init(MlpSpec::gain_net(16, 7), OutputInit::Zeros, &mut rng);
+        assert!(net.weight(3).iter().chain(net.bias(3)).all(|w| *w == 0.0));
+        assert!(net.weight(0).iter().all(|w| w.abs() <= 0.25));
+        assert!(net.weight(1).iter().any(|w| w.abs() > 0.1));
+        let actor: Mlp<f32> = Mlp::init(MlpSpec::actor(16, 4), OutputInit::Uniform(3e-3), &mut rng);
+        assert!(actor.weight(3).iter().all(|w| w.abs() <= 3e-3));
+        assert_eq!(
+            actor.num_params(),
+            16 * 64 + 64 + 2 * (64 * 64 + 64) + 64 * 4 + 4
+        );
+        // The zero output layer gives exactly zero outputs.
+        let x = DMatrix::from_fn(16, 3, |i, j| (i as f64 - j as f64) * 0.3);
+        let mut tape = net.tape(3);
+        assert!(net.forward(&x, &mut tape).iter().all(|o| *o == 0.0));
+    }
+
+    #[test]
+    fn same_seed_same_network() {
+        let a: Mlp<f32> = Mlp::init(
+            MlpSpec::actor(16, 4),
+            OutputInit::Uniform(3e-3),
+            &mut seeding::stream(5, "nn"),
+        );
+        let b: Mlp<f32> = Mlp::init(
+            MlpSpec::actor(16, 4),
+            OutputInit::Uniform(3e-3),
+            &mut seeding::stream(5, "nn"),
+        );
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn spec_is_checked() {
+        assert!(MlpSpec::new(vec![3], vec![]).is_err());
+        assert!(MlpSpec::new(vec![3, 0, 2], vec![Activation::Tanh; 2]).is_err());
+        assert!(MlpSpec::new(vec![3, 2], vec![Activation::Tanh; 2]).is_err());
+        assert!(MlpSpec::new(vec![3, 2], vec![Activation::Relu]).is_ok());
+    }
+}

@@ -1,0 +1,475 @@
+//! The actor-critic update shared by QAC, DDPG and WAC (method.md sections 3-5).
+//!
+//! [`ActorCritic`] holds the actor, the critic, optional target copies of both, their two Adam
+//! states and every workspace an update needs, sized for the batch, so steady-state updates
+//! allocate nothing in this code. An update is built from four pieces, in the DDPG order:
+//!
+//! 1. [`ActorCritic::td_target`]: y = r + gamma (1 - terminated) Q'(s2, mu'(s2)), with the
+//!    target networks (DDPG, WAC) or the online ones (QAC);
+//! 2. [`ActorCritic::critic_step`]: one Adam step on mean (Q(s, a) - y)^2;
+//! 3. [`ActorCritic::actor_step`]: one Adam step on -mean Q(s, mu(s)) through the just-updated
+//!    critic, plus the optional behaviour-cloning term of method.md section 5.5;
+//! 4. [`ActorCritic::soft_update`]: t <- tau online + (1 - tau) t for both targets.
+//!
+//! [`ActorCritic::update`] runs all four. For the watcher's optional fine-tuning,
+//! [`ActorCritic::critic_action_grad`] gives dQ/da on any batch without touching the critic, and
+//! [`MlpLearner`] is a network with its own Adam state, tape and gradient buffer.
+//! A [`Minibatch`] holds samples as matrix columns. Touches [`crate::nn`] only.
+
+use nalgebra::DMatrix;
+
+use crate::error::Result;
+use crate::nn::{Adam, AdamConfig, Critic, CriticTape, Float, Mlp, MlpTape, TensorSet};
+
+/// A minibatch of transitions, one sample per column. `r` is already reward-scaled.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Minibatch<T> {
+    /// Observations, obs_dim x n.
+    pub s: DMatrix<T>,
+    /// Executed (stored) actions, act_dim x n.
+    pub a: DMatrix<T>,
+    /// Scaled rewards, 1 x n.
+    pub r: DMatrix<T>,
+    /// Next observations, obs_dim x n.
+    pub s2: DMatrix<T>,
+    /// 1 where the episode terminated (no bootstrap), else 0; 1 x n.
+    pub terminated: DMatrix<T>,
+    /// WAC's blend weight lambda of each sample (0 for QAC and DDPG), 1 x n.
+    pub lambda: DMatrix<T>,
+    /// WAC's watcher action a_W of each sample, act_dim x n.
+    pub a_w: DMatrix<T>,
+}
+
+impl<T: Float> Minibatch<T> {
+    /// A zero batch of `n` samples.
+    pub fn new(obs_dim: usize, act_dim: usize, n: usize) -> Self {
+        Minibatch {
+            s: DMatrix::zeros(obs_dim, n),
+            a: DMatrix::zeros(act_dim, n),
+            r: DMatrix::zeros(1, n),
+            s2: DMatrix::zeros(obs_dim, n),
+            terminated: DMatrix::zeros(1, n),
+            lambda: DMatrix::zeros(1, n),
+            a_w: DMatrix::zeros(act_dim, n),
+        }
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.s.ncols()
+    }
+
+    /// True if the batch has no samples.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// The optional behaviour-cloning term of the actor loss (method.md section 5.5):
+/// `weight * mean_i[lambda_i |mu(s_i) - a_W,i|^2]`, using the batch's `lambda` and `a_w`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BcTerm {
+    /// beta_bc (0 turns the term off).
+    pub weight: f64,
+}
+
+/// What one whole update reports.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateStats {
+    /// Mean of the TD targets y.
+    pub mean_y: f64,
+    /// Mean Q(s, a) on the batch, before the critic step.
+    pub mean_q: f64,
+    /// Critic loss mean (Q(s, a) - y)^2, before the step.
+    pub critic_loss: f64,
+    /// Mean Q(s, mu(s)) through the updated critic, before the actor step.
+    pub mean_q_pi: f64,
+    /// Actor loss (including the behaviour-cloning term), before the step.
+    pub actor_loss: f64,
+    /// The behaviour-cloning part of the actor loss (0 without it).
+    pub bc_loss: f64,
+}
+
+/// Reusable buffers of the update, sized for one batch size.
+#[derive(Clone, Debug)]
+struct Workspace<T> {
+    n: usize,
+    atape: MlpTape<T>,
+    ctape: CriticTape<T>,
+    agrad: Vec<T>,
+    cgrad: Vec<T>,
+    dq: Vec<T>,
+    da: DMatrix<T>,
+    y: Vec<T>,
+}
+
+impl<T: Float> Workspace<T> {
+    fn new(actor: &Mlp<T>, critic: &Critic<T>, n: usize) -> Self {
+        Workspace {
+            n,
+            atape: actor.tape(n),
+            ctape: critic.tape(n),
+            agrad: vec![T::zero(); actor.num_params()],
+            cgrad: vec![T::zero(); critic.num_params()],
+            dq: vec![T::zero(); n],
+            da: DMatrix::zeros(critic.spec().act_dim, n),
+            y: vec![T::zero(); n],
+        }
+    }
+
+    /// Resize for batches of `n` (allocates only when `n` changes).
+    fn ensure(&mut self, n: usize) {
+        if self.n != n {
+            self.n = n;
+            self.dq.resize(n, T::zero());
+            self.y.resize(n, T::zero());
+            self.da = DMatrix::zeros(self.da.nrows(), n);
+        }
+    }
+}
+
+/// Actor, critic, optional targets, their optimisers and workspaces.
+#[derive(Clone, Debug)]
+pub struct ActorCritic<T> {
+    /// The actor mu(s).
+    pub actor: Mlp<T>,
+    /// The critic Q(s, a).
+    pub critic: Critic<T>,
+    /// The target actor mu' (DDPG, WAC), `None` for QAC.
+    pub actor_target: Option<Mlp<T>>,
+    /// The target critic Q' (DDPG, WAC), `None` for QAC.
+    pub critic_target: Option<Critic<T>>,
+    /// Adam on the actor.
+    pub actor_opt: Adam<T>,
+    /// Adam on the critic.
+    pub critic_opt: Adam<T>,
+    ws: Workspace<T>,
+    mean_q: f64,
+    mean_q_pi: f64,
+    mean_y: f64,
+    bc_loss: f64,
+}
+
+impl<T: Float> ActorCritic<T> {
+    /// Assemble the learner. With `targets`, the target networks start as hard copies of the
+    /// online ones. Workspaces are sized for `batch_size` (other sizes work, and resize once).
+    /// Panics if the actor's input or output width does not match the critic's.
+    pub fn new(
+        actor: Mlp<T>,
+        critic: Critic<T>,
+        targets: bool,
+        actor_opt: AdamConfig,
+        critic_opt: AdamConfig,
+        batch_size: usize,
+    ) -> Self {
+        assert!(
+            actor.input_dim() == critic.spec().obs_dim
+                && actor.output_dim() == critic.spec().act_dim,
+            "actor and critic disagree on the observation or action width"
+        );
+        let ws = Workspace::new(&actor, &critic, batch_size);
+        ActorCritic {
+            actor_target: targets.then(|| actor.clone()),
+            critic_target: targets.then(|| critic.clone()),
+            actor_opt: Adam::new(actor.num_params(), actor_opt),
+            critic_opt: Adam::new(critic.num_params(), critic_opt),
+            actor,
+            critic,
+            ws,
+            mean_q: 0.0,
+            mean_q_pi: 0.0,
+            mean_y: 0.0,
+            bc_loss: 0.0,
+        }
+    }
+
+    /// True if the learner has target networks (DDPG, WAC).
+    pub fn has_targets(&self) -> bool {
+        self.actor_target.is_some() && self.critic_target.is_some()
+    }
+
+    /// Fill `y` (length n) with the TD targets r + gamma (1 - terminated) Q'(s2, mu'(s2)),
+    /// through the targets when `use_targets`, else the online networks (QAC). No gradient
+    /// flows through y. Returns mean y. Panics if `use_targets` and there are no targets.
+    pub fn td_target(
+        &mut self,
+        batch: &Minibatch<T>,
+        gamma: f64,
+        use_targets: bool,
+        y: &mut [T],
+    ) -> f64 {
+        let n = batch.len();
+        assert_eq!(y.len(), n, "td_target: y has the wrong length");
+        let (actor, critic) = if use_targets {
+            match (&self.actor_target, &self.critic_target) {
+                (Some(a), Some(c)) => (a, c),
+                _ => panic!("td_target with use_targets but no target networks"),
+            }
+        } else {
+            (&self.actor, &self.critic)
+        };
+        let a2 = actor.forward(&batch.s2, &mut self.ws.atape);
+        let q2 = critic.forward(&batch.s2, a2, &mut self.ws.ctape);
+        let g = T::of_f64(gamma);
+        let mut sum = 0.0;
+        for i in 0..n {
+            let yi = batch.r[i] + g * (T::one() - batch.terminated[i]) * q2[i];
+            y[i] = yi;
+            sum += yi.as_f64();
+        }
+        self.mean_y = sum / n as f64;
+        self.mean_y
+    }
+
+    /// One Adam step of the critic on mean (Q(s, a) - y)^2; returns that loss (before the step).
+    pub fn critic_step(&mut self, batch: &Minibatch<T>, y: &[T]) -> f64 {
+        let n = batch.len();
+        assert_eq!(y.len(), n, "critic_step: y has the wrong length");
+        self.ws.ensure(n);
+        let two_over_n = T::of_f64(2.0 / n as f64);
+        let (mut loss, mut qsum) = (0.0, 0.0);
+        {
+            let q = self.critic.forward(&batch.s, &batch.a, &mut self.ws.ctape);
+            for i in 0..n {
+                let d = q[i] - y[i];
+                loss += d.as_f64() * d.as_f64();
+                qsum += q[i].as_f64();
+                self.ws.dq[i] = two_over_n * d;
+            }
+        }
+        self.mean_q = qsum / n as f64;
+        self.critic.backward(
+            &batch.s,
+            &batch.a,
+            &mut self.ws.ctape,
+            &self.ws.dq,
+            Some(&mut self.ws.cgrad),
+            None,
+            None,
+        );
+        self.critic_opt
+            .step(self.critic.params_mut(), &self.ws.cgrad);
+        loss / n as f64
+    }
+
+    /// One Adam step of the actor on -mean Q(s, mu(s)) through the current critic (call after
+    /// [`ActorCritic::critic_step`]), plus `bc` if given; returns the loss (before the step).
+    pub fn actor_step(&mut self, batch: &Minibatch<T>, bc: Option<BcTerm>) -> f64 {
+        let n = batch.len();
+        self.ws.ensure(n);
+        let inv_n = 1.0 / n as f64;
+        let mu = self.actor.forward(&batch.s, &mut self.ws.atape);
+        let qsum: f64 = self
+            .critic
+            .forward(&batch.s, mu, &mut self.ws.ctape)
+            .iter()
+            .map(|q| q.as_f64())
+            .sum();
+        self.mean_q_pi = qsum * inv_n;
+        self.ws.dq.fill(T::of_f64(-inv_n));
+        self.critic.backward(
+            &batch.s,
+            mu,
+            &mut self.ws.ctape,
+            &self.ws.dq,
+            None,
+            None,
+            Some(&mut self.ws.da),
+        );
+        let mut loss = -self.mean_q_pi;
+        if let Some(bc) = bc.filter(|b| b.weight != 0.0) {
+            assert!(
+                batch.lambda.len() == n && batch.a_w.shape() == mu.shape(),
+                "BC term: lambda or a_w has the wrong shape"
+            );
+            let scale = T::of_f64(2.0 * bc.weight * inv_n);
+            let mut sum = 0.0;
+            for j in 0..n {
+                let lam = batch.lambda[j];
+                for c in 0..mu.nrows() {
+                    let d = mu[(c, j)] - batch.a_w[(c, j)];
+                    sum += (lam * d * d).as_f64();
+                    self.ws.da[(c, j)] += scale * lam * d;
+                }
+            }
+            self.bc_loss = bc.weight * sum * inv_n;
+            loss += self.bc_loss;
+        } else {
+            self.bc_loss = 0.0;
+        }
+        self.actor.backward(
+            &batch.s,
+            &mut self.ws.atape,
+            &self.ws.da,
+            &mut self.ws.agrad,
+            None,
+        );
+        self.actor_opt.step(self.actor.params_mut(), &self.ws.agrad);
+        loss
+    }
+
+    /// Soft update of both targets towards the online networks (no-op without targets).
+    pub fn soft_update(&mut self, tau: f64) {
+        if let Some(t) = &mut self.actor_target {
+            t.soft_update_from(&self.actor, tau);
+        }
+        if let Some(t) = &mut self.critic_target {
+            t.soft_update_from(&self.critic, tau);
+        }
+    }
+
+    /// One whole update in the DDPG order: TD target (through the targets if there are any,
+    /// else the online networks: QAC), critic step, actor step, soft update.
+    pub fn update(
+        &mut self,
+        batch: &Minibatch<T>,
+        gamma: f64,
+        tau: f64,
+        bc: Option<BcTerm>,
+    ) -> UpdateStats {
+        let n = batch.len();
+        self.ws.ensure(n);
+        let use_targets = self.has_targets();
+        let mut y = std::mem::take(&mut self.ws.y);
+        let mean_y = self.td_target(batch, gamma, use_targets, &mut y);
+        let critic_loss = self.critic_step(batch, &y);
+        self.ws.y = y;
+        let mean_q = self.mean_q;
+        let actor_loss = self.actor_step(batch, bc);
+        if use_targets {
+            self.soft_update(tau);
+        }
+        UpdateStats {
+            mean_y,
+            mean_q,
+            critic_loss,
+            mean_q_pi: self.mean_q_pi,
+            actor_loss,
+            bc_loss: self.bc_loss,
+        }
+    }
+
+    /// Mean Q(s, a) of the last critic step (before it).
+    pub fn mean_q(&self) -> f64 {
+        self.mean_q
+    }
+    /// Mean Q(s, mu(s)) of the last actor step (before it).
+    pub fn mean_q_pi(&self) -> f64 {
+        self.mean_q_pi
+    }
+    /// Mean TD target of the last [`ActorCritic::td_target`].
+    pub fn mean_y(&self) -> f64 {
+        self.mean_y
+    }
+    /// The TD targets of the last [`ActorCritic::update`].
+    pub fn last_targets(&self) -> &[T] {
+        &self.ws.y
+    }
+
+    /// dQ(s_i, a_i)/da_i for every sample (act_dim x n) with the online critic, and mean Q;
+    /// the critic is not changed. For the watcher's fine-tuning (method.md section 5.3).
+    pub fn critic_action_grad(&mut self, s: &DMatrix<T>, a: &DMatrix<T>) -> (f64, &DMatrix<T>) {
+        let n = s.ncols();
+        self.ws.ensure(n);
+        let qsum: f64 = self
+            .critic
+            .forward(s, a, &mut self.ws.ctape)
+            .iter()
+            .map(|q| q.as_f64())
+            .sum();
+        self.ws.dq.fill(T::one());
+        self.critic.backward(
+            s,
+            a,
+            &mut self.ws.ctape,
+            &self.ws.dq,
+            None,
+            None,
+            Some(&mut self.ws.da),
+        );
+        (qsum / n as f64, &self.ws.da)
+    }
+
+    /// Write every network and optimiser state into `set`: `actor`, `critic`, `actor_target`,
+    /// `critic_target` (when present), `actor_adam`, `critic_adam`.
+    pub fn save_to(&self, set: &mut TensorSet) -> Result<()> {
+        self.actor.save_to(set, "actor")?;
+        self.critic.save_to(set, "critic")?;
+        if let Some(t) = &self.actor_target {
+            t.save_to(set, "actor_target")?;
+        }
+        if let Some(t) = &self.critic_target {
+            t.save_to(set, "critic_target")?;
+        }
+        self.actor_opt
+            .save_to(set, "actor_adam", &self.actor.tensors())?;
+        self.critic_opt
+            .save_to(set, "critic_adam", &self.critic.tensors())
+    }
+
+    /// Restore everything [`ActorCritic::save_to`] wrote, checking every architecture. On
+    /// error the learner may be partly restored; reload or rebuild it.
+    pub fn load_from(&mut self, set: &TensorSet) -> Result<()> {
+        self.actor.load_into(set, "actor")?;
+        self.critic.load_into(set, "critic")?;
+        if let Some(t) = &mut self.actor_target {
+            t.load_into(set, "actor_target")?;
+        }
+        if let Some(t) = &mut self.critic_target {
+            t.load_into(set, "critic_target")?;
+        }
+        self.actor_opt
+            .load_from(set, "actor_adam", &self.actor.tensors())?;
+        self.critic_opt
+            .load_from(set, "critic_adam", &self.critic.tensors())
+    }
+}
+
+/// An MLP with its own Adam state, tape and gradient buffer: forward a batch, then backward an
+/// upstream gradient and step. For the watcher's gain net (method.md section 5.3).
+#[derive(Clone, Debug)]
+pub struct MlpLearner<T> {
+    /// The network.
+    pub net: Mlp<T>,
+    /// Its optimiser.
+    pub opt: Adam<T>,
+    tape: MlpTape<T>,
+    grad: Vec<T>,
+}
+
+impl<T: Float> MlpLearner<T> {
+    /// A learner for `net` with Adam `config`, workspaces sized for `batch_size`.
+    pub fn new(net: Mlp<T>, config: AdamConfig, batch_size: usize) -> Self {
+        MlpLearner {
+            opt: Adam::new(net.num_params(), config),
+            tape: net.tape(batch_size),
+            grad: vec![T::zero(); net.num_params()],
+            net,
+        }
+    }
+
+    /// Forward pass of `x` (input_dim x n); the output (output_dim x n) is kept for backward.
+    pub fn forward(&mut self, x: &DMatrix<T>) -> &DMatrix<T> {
+        self.net.forward(x, &mut self.tape)
+    }
+
+    /// The output of the last forward pass.
+    pub fn output(&self) -> &DMatrix<T> {
+        self.tape.output()
+    }
+
+    /// Gradients of the loss whose dL/dy is `dy`, after [`MlpLearner::forward`] on the same `x`;
+    /// no step. Returns them (same layout as the parameters).
+    pub fn backward(&mut self, x: &DMatrix<T>, dy: &DMatrix<T>) -> &[T] {
+        self.net
+            .backward(x, &mut self.tape, dy, &mut self.grad, None);
+        &self.grad
+    }
+
+    /// [`MlpLearner::backward`] then one Adam step.
+    pub fn step(&mut self, x: &DMatrix<T>, dy: &DMatrix<T>) {
+        self.net
+            .backward(x, &mut self.tape, dy, &mut self.grad, None);
+        self.opt.step(self.net.params_mut(), &self.grad);
+    }
+}
