@@ -5,4 +5,5 @@
 
 pub mod ac;
 pub mod noise;
+pub mod replay;
 pub mod schedule;

@@ -1,0 +1,335 @@
+//! The replay buffer: a ring of transitions, sampled uniformly with replacement.
+//!
+//! Each transition stores (s, a_executed, reward_scaled, s', terminated, truncated) and, for
+//! WAC, the blend weight lambda, the watcher's action a_W and its integrator state before the
+//! step (method.md sections 2.3 and 5.5). Terminated and truncated are kept apart, so a
+//! time-limit cut still bootstraps unless `timeout_is_terminal` asks for PARL's behaviour.
+//! Storage is flat vectors of the training float type, grown as transitions arrive (a short run
+//! does not reserve the whole capacity); sampling writes straight into a preallocated
+//! [`Minibatch`] and allocates nothing.
+//!
+//! Touches [`crate::nn`] (the float type, [`TensorSet`] for saving) and [`crate::rl::ac`].
+
+use rand::RngExt;
+
+use crate::error::{Error, Result};
+use crate::nn::{Float, TensorSet};
+use crate::rl::ac::Minibatch;
+use crate::seeding::Rng;
+use crate::task::{ACT_DIM, Action, OBS_DIM, Obs};
+
+/// One transition, as pushed by the training loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transition<'a> {
+    /// Observation before the step.
+    pub s: &'a Obs,
+    /// The action executed (normalised), i.e. after any blend.
+    pub a: &'a Action,
+    /// The scaled reward.
+    pub r: f64,
+    /// Observation after the step.
+    pub s2: &'a Obs,
+    /// The step ended the episode in a crash.
+    pub terminated: bool,
+    /// The step reached the time limit.
+    pub truncated: bool,
+    /// Watcher blend weight used for the step (0 outside WAC).
+    pub lambda: f64,
+    /// The watcher's action (normalised; zeros outside WAC).
+    pub a_w: &'a Action,
+    /// The watcher's integrators before the step (z, x, y).
+    pub integ: [f64; 3],
+}
+
+/// A ring buffer of transitions in float type `T`.
+#[derive(Clone, Debug)]
+pub struct Replay<T> {
+    capacity: usize,
+    len: usize,
+    next: usize,
+    s: Vec<T>,
+    a: Vec<T>,
+    r: Vec<T>,
+    s2: Vec<T>,
+    term: Vec<T>,
+    trunc: Vec<T>,
+    lambda: Vec<T>,
+    a_w: Vec<T>,
+    integ: Vec<f64>,
+}
+
+const FIELDS: [(&str, usize); 8] = [
+    ("s", OBS_DIM),
+    ("a", ACT_DIM),
+    ("r", 1),
+    ("s2", OBS_DIM),
+    ("terminated", 1),
+    ("truncated", 1),
+    ("lambda", 1),
+    ("a_w", ACT_DIM),
+];
+
+impl<T: Float> Replay<T> {
+    /// An empty buffer holding at most `capacity` transitions.
+    pub fn new(capacity: usize) -> Self {
+        Replay {
+            capacity: capacity.max(1),
+            len: 0,
+            next: 0,
+            s: Vec::new(),
+            a: Vec::new(),
+            r: Vec::new(),
+            s2: Vec::new(),
+            term: Vec::new(),
+            trunc: Vec::new(),
+            lambda: Vec::new(),
+            a_w: Vec::new(),
+            integ: Vec::new(),
+        }
+    }
+
+    /// Transitions held.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True when empty.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Most transitions held.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Store a transition, overwriting the oldest once full.
+    pub fn push(&mut self, t: &Transition<'_>) {
+        let i = self.next;
+        let put = |v: &mut Vec<T>, width: usize, x: &[f64]| {
+            if v.len() < (i + 1) * width {
+                v.extend(x.iter().map(|&x| T::of_f64(x)));
+            } else {
+                for (d, &x) in v[i * width..(i + 1) * width].iter_mut().zip(x) {
+                    *d = T::of_f64(x);
+                }
+            }
+        };
+        put(&mut self.s, OBS_DIM, t.s);
+        put(&mut self.a, ACT_DIM, t.a);
+        put(&mut self.r, 1, &[t.r]);
+        put(&mut self.s2, OBS_DIM, t.s2);
+        put(&mut self.term, 1, &[f64::from(u8::from(t.terminated))]);
+        put(&mut self.trunc, 1, &[f64::from(u8::from(t.truncated))]);
+        put(&mut self.lambda, 1, &[t.lambda]);
+        put(&mut self.a_w, ACT_DIM, t.a_w);
+        if self.integ.len() < (i + 1) * 3 {
+            self.integ.extend_from_slice(&t.integ);
+        } else {
+            self.integ[i * 3..i * 3 + 3].copy_from_slice(&t.integ);
+        }
+        self.next = (self.next + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+    }
+
+    /// Draw `batch.len()` transitions uniformly with replacement into `batch`; their indices go
+    /// to `idx` (for [`Replay::integrators`]). `timeout_is_terminal` folds truncation into the
+    /// terminal mask. Panics if the buffer is empty.
+    pub fn sample(
+        &self,
+        rng: &mut Rng,
+        batch: &mut Minibatch<T>,
+        idx: &mut Vec<usize>,
+        timeout_is_terminal: bool,
+    ) {
+        assert!(self.len > 0, "sampling an empty replay buffer");
+        let n = batch.len();
+        idx.clear();
+        idx.extend((0..n).map(|_| rng.random_range(0..self.len)));
+        let copy = |dst: &mut [T], src: &[T], width: usize| {
+            for (j, &i) in idx.iter().enumerate() {
+                dst[j * width..(j + 1) * width].copy_from_slice(&src[i * width..(i + 1) * width]);
+            }
+        };
+        copy(batch.s.as_mut_slice(), &self.s, OBS_DIM);
+        copy(batch.a.as_mut_slice(), &self.a, ACT_DIM);
+        copy(batch.r.as_mut_slice(), &self.r, 1);
+        copy(batch.s2.as_mut_slice(), &self.s2, OBS_DIM);
+        copy(batch.terminated.as_mut_slice(), &self.term, 1);
+        copy(batch.lambda.as_mut_slice(), &self.lambda, 1);
+        copy(batch.a_w.as_mut_slice(), &self.a_w, ACT_DIM);
+        if timeout_is_terminal {
+            for (d, &i) in batch.terminated.as_mut_slice().iter_mut().zip(idx.iter()) {
+                if self.trunc[i] > T::zero() {
+                    *d = T::one();
+                }
+            }
+        }
+    }
+
+    /// The stored integrator state (z, x, y) of transition `i`.
+    pub fn integrators(&self, i: usize) -> [f64; 3] {
+        [self.integ[3 * i], self.integ[3 * i + 1], self.integ[3 * i + 2]]
+    }
+
+    /// Write the buffer into `set` under `replay.*` (for exact resumption).
+    pub fn save_to(&self, set: &mut TensorSet) -> Result<()> {
+        let fields: [&Vec<T>; 8] = [
+            &self.s,
+            &self.a,
+            &self.r,
+            &self.s2,
+            &self.term,
+            &self.trunc,
+            &self.lambda,
+            &self.a_w,
+        ];
+        for ((name, width), v) in FIELDS.iter().zip(fields) {
+            set.insert(&format!("replay.{name}"), &[self.len, *width], v)?;
+        }
+        set.insert(&format!("replay.{}", "integ"), &[self.len, 3], &self.integ)?;
+        set.set_meta("replay.capacity", self.capacity.to_string());
+        set.set_meta("replay.next", self.next.to_string());
+        Ok(())
+    }
+
+    /// Restore a buffer written by [`Replay::save_to`]; `capacity` must match.
+    pub fn load_from(set: &TensorSet, capacity: usize) -> Result<Self> {
+        let meta = |k: &str| -> Result<usize> {
+            set.require_meta(k)?
+                .parse()
+                .map_err(|_| Error::Model(format!("{}: metadata {k} is not a count", set.origin())))
+        };
+        let cap = meta("replay.capacity")?;
+        if cap != capacity {
+            return Err(Error::Model(format!(
+                "{}: replay capacity {cap} does not match train.buffer_capacity = {capacity}",
+                set.origin()
+            )));
+        }
+        let next = meta("replay.next")?;
+        let len = set
+            .shape("replay.r")
+            .and_then(|s| s.first().copied())
+            .ok_or_else(|| Error::Model(format!("{}: no replay.r tensor", set.origin())))?;
+        if len > cap || next >= cap || (len < cap && next != len) {
+            return Err(Error::Model(format!(
+                "{}: inconsistent replay ring (len {len}, next {next}, capacity {cap})",
+                set.origin()
+            )));
+        }
+        let get = |name: &str, width: usize| set.get::<T>(&format!("replay.{name}"), &[len, width]);
+        Ok(Replay {
+            capacity: cap,
+            len,
+            next,
+            s: get("s", OBS_DIM)?,
+            a: get("a", ACT_DIM)?,
+            r: get("r", 1)?,
+            s2: get("s2", OBS_DIM)?,
+            term: get("terminated", 1)?,
+            trunc: get("truncated", 1)?,
+            lambda: get("lambda", 1)?,
+            a_w: get("a_w", ACT_DIM)?,
+            integ: set.get::<f64>("replay.integ", &[len, 3])?,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::seeding;
+
+    fn push<T: Float>(r: &mut Replay<T>, k: usize, terminated: bool, truncated: bool) {
+        let s = [k as f64; OBS_DIM];
+        let s2 = [k as f64 + 0.5; OBS_DIM];
+        let a = [0.1 * k as f64; ACT_DIM];
+        r.push(&Transition {
+            s: &s,
+            a: &a,
+            r: k as f64,
+            s2: &s2,
+            terminated,
+            truncated,
+            lambda: 0.25,
+            a_w: &a,
+            integ: [k as f64, 0.0, 1.0],
+        });
+    }
+
+    #[test]
+    fn ring_wraps_and_keeps_the_newest() {
+        let mut r = Replay::<f32>::new(3);
+        for k in 0..5 {
+            push(&mut r, k, false, false);
+        }
+        assert_eq!(r.len(), 3);
+        // Slots hold 3, 4, 2 (the oldest, 0 and 1, were overwritten).
+        let mut held: Vec<f32> = r.r.clone();
+        held.sort_by(f32::total_cmp);
+        assert_eq!(held, vec![2.0, 3.0, 4.0]);
+        assert_eq!(r.integrators(0)[0], 3.0);
+        let mut b = Minibatch::<f32>::new(OBS_DIM, ACT_DIM, 64);
+        let mut idx = Vec::new();
+        r.sample(&mut seeding::stream(0, "t"), &mut b, &mut idx, false);
+        for j in 0..64 {
+            let k = b.r[(0, j)];
+            assert!((2.0..=4.0).contains(&k));
+            assert_eq!(b.s[(0, j)], k, "columns stay aligned");
+            assert_eq!(b.s2[(15, j)], k + 0.5);
+            assert!((b.a[(3, j)] - 0.1 * k).abs() < 1e-6);
+            assert_eq!(b.lambda[(0, j)], 0.25);
+        }
+    }
+
+    #[test]
+    fn truncation_bootstraps_unless_asked_otherwise() {
+        let mut r = Replay::<f64>::new(10);
+        push(&mut r, 0, true, false);
+        push(&mut r, 1, false, true);
+        push(&mut r, 2, false, false);
+        let mut b = Minibatch::<f64>::new(OBS_DIM, ACT_DIM, 200);
+        let mut idx = Vec::new();
+        for (timeout_terminal, want) in [(false, [1.0, 0.0, 0.0]), (true, [1.0, 1.0, 0.0])] {
+            r.sample(&mut seeding::stream(1, "t"), &mut b, &mut idx, timeout_terminal);
+            for j in 0..200 {
+                let k = b.r[(0, j)] as usize;
+                assert_eq!(b.terminated[(0, j)], want[k], "transition {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn sampling_is_uniform_and_seeded() {
+        let mut r = Replay::<f32>::new(100);
+        for k in 0..4 {
+            push(&mut r, k, false, false);
+        }
+        let mut b = Minibatch::<f32>::new(OBS_DIM, ACT_DIM, 4000);
+        let (mut i1, mut i2) = (Vec::new(), Vec::new());
+        r.sample(&mut seeding::stream(2, "t"), &mut b, &mut i1, false);
+        let mut counts = [0; 4];
+        for j in 0..4000 {
+            counts[b.r[(0, j)] as usize] += 1;
+        }
+        assert!(counts.iter().all(|c| (900..1100).contains(c)), "{counts:?}");
+        r.sample(&mut seeding::stream(2, "t"), &mut b, &mut i2, false);
+        assert_eq!(i1, i2);
+    }
+
+    #[test]
+    fn save_and_load_round_trip() {
+        let mut r = Replay::<f32>::new(4);
+        for k in 0..6 {
+            push(&mut r, k, k == 2, k == 5);
+        }
+        let mut set = TensorSet::new();
+        r.save_to(&mut set).unwrap();
+        let bytes = set.to_bytes().unwrap();
+        let back = TensorSet::from_bytes(&bytes, "mem").unwrap();
+        let q = Replay::<f32>::load_from(&back, 4).unwrap();
+        assert_eq!((q.len, q.next, &q.s, &q.trunc, &q.integ), (r.len, r.next, &r.s, &r.trunc, &r.integ));
+        assert!(Replay::<f32>::load_from(&back, 5).is_err());
+    }
+}
