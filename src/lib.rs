@@ -4,7 +4,8 @@
 //!
 //! * core: [`config`] (every parameter, embedded defaults, validation), [`error`], [`seeding`];
 //! * physics: [`sim`] (the RLSchool quadrotor, f64, sub-stepped);
-//! * task: [`task`] (the hover task: observation, reward, termination, action map);
+//! * task: [`task`] (the hover task: observation, reward, termination, action map), [`frames`]
+//!   (the flight protocol's frames to the simulator's, motor order, the flight observation);
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
 //! * tools: [`simtool`] (`wac sim`);
 //! * command line: [`cli`].
@@ -12,6 +13,7 @@
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod frames;
 pub mod pid;
 pub mod policy;
 pub mod seeding;
