@@ -8,11 +8,13 @@
 //!   (the flight protocol's frames to the simulator's, motor order, the flight observation);
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
 //! * tools: [`simtool`] (`wac sim`);
+//! * flight: [`fly`] (the WACL v1 codec, the UDP link, the mode machine and failsafes);
 //! * command line: [`cli`].
 
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod fly;
 pub mod frames;
 pub mod pid;
 pub mod policy;
