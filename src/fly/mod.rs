@@ -8,4 +8,5 @@
 //! Frame conversions and the flight observation live one layer down, in [`crate::frames`].
 //! Touches [`crate::config`] (the `[fly]` section), [`crate::frames`] and [`crate::sim`].
 
+pub mod link;
 pub mod protocol;
