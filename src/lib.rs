@@ -4,16 +4,20 @@
 //!
 //! * core: [`config`] (every parameter, embedded defaults, validation), [`error`], [`seeding`];
 //! * physics: [`sim`] (the RLSchool quadrotor, f64, sub-stepped);
-//! * task: [`task`] (the hover task: observation, reward, termination, action map);
+//! * task: [`task`] (the hover task: observation, reward, termination, action map), [`frames`]
+//!   (the flight protocol's frames to the simulator's, motor order, the flight observation);
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
 //! * learning: [`nn`] (hand-written networks, Adam, weights on disk), [`rl`] (the actor-critic
 //!   update of QAC, DDPG and WAC);
 //! * tools: [`simtool`] (`wac sim`);
+//! * flight: [`fly`] (the WACL v1 codec, the UDP link, the mode machine and failsafes);
 //! * command line: [`cli`].
 
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod fly;
+pub mod frames;
 pub mod fsio;
 pub mod nn;
 pub mod pid;

@@ -169,7 +169,11 @@ impl<T: Float> Replay<T> {
 
     /// The stored integrator state (z, x, y) of transition `i`.
     pub fn integrators(&self, i: usize) -> [f64; 3] {
-        [self.integ[3 * i], self.integ[3 * i + 1], self.integ[3 * i + 2]]
+        [
+            self.integ[3 * i],
+            self.integ[3 * i + 1],
+            self.integ[3 * i + 2],
+        ]
     }
 
     /// Write the buffer into `set` under `replay.*` (for exact resumption).
@@ -292,7 +296,12 @@ mod tests {
         let mut b = Minibatch::<f64>::new(OBS_DIM, ACT_DIM, 200);
         let mut idx = Vec::new();
         for (timeout_terminal, want) in [(false, [1.0, 0.0, 0.0]), (true, [1.0, 1.0, 0.0])] {
-            r.sample(&mut seeding::stream(1, "t"), &mut b, &mut idx, timeout_terminal);
+            r.sample(
+                &mut seeding::stream(1, "t"),
+                &mut b,
+                &mut idx,
+                timeout_terminal,
+            );
             for j in 0..200 {
                 let k = b.r[(0, j)] as usize;
                 assert_eq!(b.terminated[(0, j)], want[k], "transition {k}");
@@ -329,7 +338,10 @@ mod tests {
         let bytes = set.to_bytes().unwrap();
         let back = TensorSet::from_bytes(&bytes, "mem").unwrap();
         let q = Replay::<f32>::load_from(&back, 4).unwrap();
-        assert_eq!((q.len, q.next, &q.s, &q.trunc, &q.integ), (r.len, r.next, &r.s, &r.trunc, &r.integ));
+        assert_eq!(
+            (q.len, q.next, &q.s, &q.trunc, &q.integ),
+            (r.len, r.next, &r.s, &r.trunc, &r.integ)
+        );
         assert!(Replay::<f32>::load_from(&back, 5).is_err());
     }
 }
