@@ -135,6 +135,11 @@ impl ActionMapper {
         u.map(|x| self.to_action(x))
     }
 
+    /// Volts per unit of normalised action (the slope of the map, (U_max - U_min)/2).
+    pub fn volts_per_unit(&self) -> f64 {
+        self.half_range
+    }
+
     /// The normalised action that holds the hover voltage.
     pub fn hover_action(&self) -> f64 {
         self.to_action(self.hover)

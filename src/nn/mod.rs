@@ -48,6 +48,15 @@ pub enum Activation {
     Identity,
 }
 
+impl From<crate::config::Activation> for Activation {
+    fn from(a: crate::config::Activation) -> Self {
+        match a {
+            crate::config::Activation::Tanh => Activation::Tanh,
+            crate::config::Activation::Relu => Activation::Relu,
+        }
+    }
+}
+
 impl Activation {
     /// The name used in files and configurations: `tanh`, `relu`, `identity`.
     pub fn name(self) -> &'static str {

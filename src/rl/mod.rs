@@ -7,3 +7,4 @@ pub mod ac;
 pub mod noise;
 pub mod replay;
 pub mod schedule;
+pub mod watcher;
