@@ -6,6 +6,7 @@
 //! * physics: [`sim`] (the RLSchool quadrotor, f64, sub-stepped);
 //! * task: [`task`] (the hover task: observation, reward, termination, action map);
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
+//! * output: [`plot`] (SVG figures);
 //! * tools: [`simtool`] (`wac sim`);
 //! * command line: [`cli`].
 
@@ -13,6 +14,7 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod pid;
+pub mod plot;
 pub mod policy;
 pub mod seeding;
 pub mod sim;
