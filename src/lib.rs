@@ -6,13 +6,14 @@
 //! * physics: [`sim`] (the RLSchool quadrotor, f64, sub-stepped);
 //! * task: [`task`] (the hover task: observation, reward, termination, action map);
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
-//! * output: [`plot`] (SVG figures);
+//! * output: [`plot`] (SVG figures), [`mcap_log`] (Foxglove logs, optionally on a thread);
 //! * tools: [`simtool`] (`wac sim`);
 //! * command line: [`cli`].
 
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod mcap_log;
 pub mod pid;
 pub mod plot;
 pub mod policy;
