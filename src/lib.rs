@@ -6,6 +6,7 @@
 //! * physics: [`sim`] (the RLSchool quadrotor, f64, sub-stepped);
 //! * task: [`task`] (the hover task: observation, reward, termination, action map);
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
+//! * running: [`eval`] (seeded rollouts, hover metrics, disturbance scenarios, the report);
 //! * output: [`plot`] (SVG figures), [`mcap_log`] (Foxglove logs, optionally on a thread);
 //! * tools: [`simtool`] (`wac sim`);
 //! * command line: [`cli`].
@@ -13,6 +14,7 @@
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod eval;
 pub mod mcap_log;
 pub mod pid;
 pub mod plot;
