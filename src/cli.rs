@@ -12,8 +12,10 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
-use crate::config::{Config, ConfigBuilder};
+use crate::config::{Config, ConfigBuilder, Scenario};
 use crate::error::{Error, Result};
+use crate::eval;
+use crate::policy::{PidPolicy, Policy};
 use crate::sim::V3;
 use crate::simtool;
 
@@ -30,6 +32,9 @@ pub struct Cli {
 pub enum Command {
     /// Run the quadrotor simulator: replay motor voltages or fly the nominal PID, CSV out.
     Sim(SimArgs),
+    /// Fly models on the same seeded hover episodes; a side-by-side table, and with --out a
+    /// report (report.md, report.json, SVG figures, an MCAP log for Foxglove).
+    Eval(EvalArgs),
 }
 
 /// Configuration layers shared by every command.
@@ -101,6 +106,35 @@ pub struct SimArgs {
     pub cfg: ConfigArgs,
 }
 
+/// Arguments of `wac eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Trained models: run folders or checkpoint files.
+    #[arg(value_name = "MODEL")]
+    pub models: Vec<PathBuf>,
+    /// Add the nominal PID as a baseline.
+    #[arg(long)]
+    pub pid: bool,
+    /// Episodes per model (default: eval.episodes).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Control steps per episode (default: eval.steps).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Master seed of the evaluation episodes (default: eval.seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Disturbance: nominal, gust, impulse, payload, weak-motor or sensor-noise
+    /// (default: eval.scenario; parameters in [eval.*]).
+    #[arg(long, value_parser = |s: &str| s.parse::<Scenario>())]
+    pub scenario: Option<Scenario>,
+    /// Write report.md, report.json, figures/ and eval.mcap into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+}
+
 /// Parse `X,Y,Z` into a vector.
 pub fn parse_vec3(s: &str) -> std::result::Result<V3, String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
@@ -140,7 +174,50 @@ pub fn run() -> Result<ExitCode> {
 pub fn dispatch(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Sim(a) => cmd_sim(a),
+        Command::Eval(a) => cmd_eval(a),
     }
+}
+
+fn cmd_eval(a: EvalArgs) -> Result<ExitCode> {
+    let config = a.cfg.build(&[])?;
+    let defaults = eval::EvalOptions::from_config(&config);
+    let opts = eval::EvalOptions {
+        episodes: a.episodes.unwrap_or(defaults.episodes),
+        steps: a.steps.unwrap_or(defaults.steps),
+        seed: a.seed.unwrap_or(defaults.seed),
+        scenario: a.scenario.unwrap_or(defaults.scenario),
+    };
+    opts.check(&config)?;
+    let mut models: Vec<Box<dyn Policy>> = Vec::new();
+    if a.pid {
+        models.push(Box::new(PidPolicy::nominal(&config)));
+    }
+    if let Some(path) = a.models.first() {
+        return Err(Error::Model(format!(
+            "{}: loading trained models is not wired yet (use --pid)",
+            path.display()
+        )));
+    }
+    if models.is_empty() {
+        return Err(Error::Input("give MODEL paths or --pid".into()));
+    }
+    let report = eval::evaluate_models(&config, &mut models, &opts)?;
+    let stdout = std::io::stdout();
+    let mut w = stdout.lock();
+    let io = |e| Error::io("standard output", e);
+    write!(w, "{}", eval::output::table(&report)).map_err(io)?;
+    if let Some(dir) = &a.out {
+        let written = eval::write_report(dir, &report)?;
+        writeln!(
+            w,
+            "wrote {} files into {}",
+            written.files.len(),
+            dir.display()
+        )
+        .map_err(io)?;
+    }
+    w.flush().map_err(io)?;
+    Ok(ExitCode::SUCCESS)
 }
 
 fn cmd_sim(a: SimArgs) -> Result<ExitCode> {
