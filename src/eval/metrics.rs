@@ -401,24 +401,25 @@ pub enum Recovery {
     Crashed,
     /// The vehicle was not recovered at the end of the episode.
     NotRecovered,
-    /// Recovered this many seconds after the onset, and stayed so to the end.
+    /// Recovered this many seconds after the reference time, and stayed so to the end.
     Recovered {
         /// Recovery time, s.
         seconds: f64,
     },
 }
 
-/// Recovery time of one episode from the disturbance's onset (sample `onset`): the time from
-/// the onset to the first sample from which the vehicle is recovered at every remaining
-/// sample of the episode. A crash is [`Recovery::Crashed`]; a vehicle not recovered at the
-/// last sample is [`Recovery::NotRecovered`].
-pub fn recovery(t: &Trajectory, onset: usize, rule: &RecoveryCriterion) -> Recovery {
+/// Recovery time of one episode, timed from sample `from` (the end of a transient disturbance,
+/// the start of a persistent one): the time from `from` to the first sample from which the
+/// vehicle is recovered at every remaining sample of the episode. A crash is
+/// [`Recovery::Crashed`]; a vehicle not recovered at the last sample is
+/// [`Recovery::NotRecovered`].
+pub fn recovery(t: &Trajectory, from: usize, rule: &RecoveryCriterion) -> Recovery {
     if t.crashed() {
         return Recovery::Crashed;
     }
     let n = t.samples.len();
     let mut first = n;
-    for k in (onset.min(n)..n).rev() {
+    for k in (from.min(n)..n).rev() {
         if rule.holds(t, &t.samples[k]) {
             first = k;
         } else {
@@ -429,7 +430,7 @@ pub fn recovery(t: &Trajectory, onset: usize, rule: &RecoveryCriterion) -> Recov
         Recovery::NotRecovered
     } else {
         Recovery::Recovered {
-            seconds: (first - onset) as f64 * t.dt,
+            seconds: (first - from) as f64 * t.dt,
         }
     }
 }
@@ -437,8 +438,10 @@ pub fn recovery(t: &Trajectory, onset: usize, rule: &RecoveryCriterion) -> Recov
 /// Recovery over a model's episodes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct RecoverySummary {
-    /// Onset of the disturbance, s from the episode start.
+    /// Start of the disturbance, s from the episode start.
     pub onset_s: f64,
+    /// Time recovery is timed from (the end of a transient disturbance), s.
+    pub from_s: f64,
     /// Episodes that crashed.
     pub crashed: usize,
     /// Episodes not recovered at their end.
@@ -451,11 +454,13 @@ pub struct RecoverySummary {
     pub max_s: f64,
 }
 
-/// Summarise the recovery of each episode.
-pub fn recovery_summary(outcomes: &[Recovery], onset_s: f64) -> RecoverySummary {
+/// Summarise the recovery of each episode; `onset_s` and `from_s` (s) are the start of the
+/// disturbance and the time recovery is timed from.
+pub fn recovery_summary(outcomes: &[Recovery], onset_s: f64, from_s: f64) -> RecoverySummary {
     let mut acc = Acc::new();
     let mut s = RecoverySummary {
         onset_s,
+        from_s,
         ..RecoverySummary::default()
     };
     for r in outcomes {
@@ -634,7 +639,7 @@ mod tests {
     }
 
     #[test]
-    fn recovery_time_is_from_onset_to_staying_recovered() {
+    fn recovery_time_is_from_the_reference_to_staying_recovered() {
         let rule = RecoveryCriterion {
             band: 0.5,
             speed: 0.5,
@@ -665,11 +670,17 @@ mod tests {
                 Recovery::NotRecovered,
             ],
             3.0,
+            3.5,
         );
         assert_eq!((s.crashed, s.not_recovered, s.recovered), (1, 1, 2));
         close(s.mean_s, 1.5);
         close(s.max_s, 2.0);
         close(s.onset_s, 3.0);
-        assert!(recovery_summary(&[Recovery::Crashed], 0.0).mean_s.is_nan());
+        close(s.from_s, 3.5);
+        assert!(
+            recovery_summary(&[Recovery::Crashed], 0.0, 0.0)
+                .mean_s
+                .is_nan()
+        );
     }
 }

@@ -241,11 +241,12 @@ pub fn evaluate_policy(
     let mut trajectories = Vec::with_capacity(opts.episodes);
     let mut episodes = Vec::with_capacity(opts.episodes);
     let mut outcomes = Vec::with_capacity(opts.episodes);
-    let mut onset_s = 0.0;
+    let (mut onset_s, mut from_s) = (0.0, 0.0);
     for i in 0..opts.episodes {
         let (t, sc) = rollout(config, policy, opts, i)?;
-        let rec = metrics::recovery(&t, sc.onset(), &rec_rule);
+        let rec = metrics::recovery(&t, sc.recovery_from(), &rec_rule);
         onset_s = sc.onset() as f64 * t.dt;
+        from_s = sc.recovery_from() as f64 * t.dt;
         let one = std::slice::from_ref(&t);
         episodes.push(EpisodeSummary {
             episode: i,
@@ -265,7 +266,7 @@ pub fn evaluate_policy(
     Ok(ModelReport {
         name: name.to_string(),
         metrics: hover_metrics(&trajectories, &rule, hover_voltage),
-        recovery: metrics::recovery_summary(&outcomes, onset_s),
+        recovery: metrics::recovery_summary(&outcomes, onset_s, from_s),
         episodes,
         trajectories,
     })

@@ -194,9 +194,9 @@ pub fn table_rows(report: &EvalReport) -> Vec<(String, Vec<String>)> {
             cells(&|m| f3(m.metrics.steady.effort.mean_abs_change)),
         ),
     ]);
-    let onset = report.models.first().map_or(0.0, |m| m.recovery.onset_s);
-    let what = if onset > 0.0 {
-        format!("recovery after {} s", f3(onset))
+    let from = report.models.first().map_or(0.0, |m| m.recovery.from_s);
+    let what = if from > 0.0 {
+        format!("recovery, timed from {} s", f3(from))
     } else {
         "settling after the kick".to_string()
     };
@@ -295,9 +295,10 @@ pub fn markdown(report: &EvalReport, figures: &[String]) -> String {
          Time in band: fraction of steps {}-{} with |z - target| < {} m (steps a crash cut off \
          count as outside). Hover success: no crash and at least {} of those steps in the band. \
          Effort: |U - U_hover| against the nominal hover voltage {} V, and |dU| between \
-         consecutive steps. Recovery: time from the disturbance's onset until the vehicle is, \
-         for the rest of the episode, inside the band, slower than {} m/s and turning slower \
-         than {} rad/s.\n",
+         consecutive steps. Recovery: time from the end of the disturbance (its start if it \
+         persists; the episode start if it is there from the start, which times the settling \
+         after the kick) until the vehicle is, for the rest of the episode, inside the band, \
+         slower than {} m/s and turning slower than {} rad/s.\n",
         report.target_height,
         r.settle_steps + 1,
         report.options.steps,
@@ -367,12 +368,18 @@ fn series_of(
 }
 
 fn onset_lines(report: &EvalReport) -> Vec<RefLine> {
-    let onset = report.models.first().map_or(0.0, |m| m.recovery.onset_s);
-    if report.scenario == Scenario::Nominal || onset <= 0.0 {
-        Vec::new()
-    } else {
-        vec![RefLine::x(onset, report.scenario.name())]
+    let Some(r) = report.models.first().map(|m| m.recovery) else {
+        return Vec::new();
+    };
+    let name = report.scenario.name();
+    let mut lines = Vec::new();
+    if r.onset_s > 0.0 {
+        lines.push(RefLine::x(r.onset_s, name));
     }
+    if r.from_s > r.onset_s + 0.5 * report.dt {
+        lines.push(RefLine::x(r.from_s, format!("{name} ends")));
+    }
+    lines
 }
 
 /// Every figure of the report: (file name, SVG text).

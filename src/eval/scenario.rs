@@ -4,11 +4,11 @@
 //! it is the same for every model and reproducible, and never depends on what the policy does.
 //! Parameters come from the `[eval.*]` tables of the configuration.
 //!
-//! | scenario | what changes | onset (recovery is timed from here) |
+//! | scenario | what changes | recovery is timed from |
 //! | --- | --- | --- |
 //! | `nominal` | nothing | 0 (settling after the start kick) |
-//! | `gust` | a world-frame force: horizontal mean `force` N in a direction drawn uniformly on the circle, times a raised-cosine envelope (ramps of `rise` s) from `start` for `duration` s, plus first-order low-pass turbulence of std `turbulence` N per axis (correlation time `correlation` s), also times the envelope | `start` |
-//! | `impulse` | a constant force of `impulse / (n dt)` N for n = max(1, round(`duration`/dt)) steps from `time`, in a direction drawn uniformly on the sphere (the momentum given is exactly `impulse` N s) | `time` |
+//! | `gust` | a world-frame force: horizontal mean `force` N in a direction drawn uniformly on the circle, times a raised-cosine envelope (ramps of `rise` s) from `start` for `duration` s, plus first-order low-pass turbulence of std `turbulence` N per axis (correlation time `correlation` s), also times the envelope | the gust's end, `start + duration` |
+//! | `impulse` | a constant force of `impulse / (n dt)` N for n = max(1, round(`duration`/dt)) steps from `time`, in a direction drawn uniformly on the sphere (the momentum given is exactly `impulse` N s) | the push's end |
 //! | `payload` | the airframe mass grows by `mass` kg and its centre of gravity moves towards the payload, hung `offset` m off-centre in a horizontal direction drawn uniformly; inertia is unchanged. The controller is not told | 0 |
 //! | `weak-motor` | from `start`, rotor `motor` (or one drawn uniformly per episode) produces `scale` of its thrust | `start` |
 //! | `sensor-noise` | the observation the policy sees gets zero-mean Gaussian noise, independent per step and channel (std per channel group); the simulator and the metrics keep the true state. Drawn from the stream `"sensor-noise"` | 0 |
@@ -60,6 +60,7 @@ pub struct EpisodeScenario {
     /// Airframe of the episode (the payload changes it).
     airframe: Airframe,
     onset: usize,
+    recovery_from: usize,
 }
 
 impl EpisodeScenario {
@@ -74,6 +75,7 @@ impl EpisodeScenario {
             noise: None,
             airframe: config.airframe.clone(),
             onset: 0,
+            recovery_from: 0,
         };
         let e = &config.eval;
         match kind {
@@ -94,6 +96,7 @@ impl EpisodeScenario {
                     turb = a * turb + b * g.turbulence * normal();
                 }
                 sc.onset = onset_step(g.start, dt);
+                sc.recovery_from = onset_step(g.start + g.duration, dt);
             }
             Scenario::Impulse => {
                 let p = &e.impulse;
@@ -109,6 +112,7 @@ impl EpisodeScenario {
                     *slot = f;
                 }
                 sc.onset = k0;
+                sc.recovery_from = k0 + n;
             }
             Scenario::Payload => {
                 let p = &e.payload;
@@ -130,6 +134,7 @@ impl EpisodeScenario {
                 let k0 = onset_step(w.start, dt);
                 sc.weak = Some((motor, w.scale, k0));
                 sc.onset = k0;
+                sc.recovery_from = k0;
             }
             Scenario::SensorNoise => {
                 sc.noise = Some((
@@ -151,9 +156,15 @@ impl EpisodeScenario {
         &self.airframe
     }
 
-    /// Sample index from which the disturbance acts; recovery is timed from here.
+    /// Sample index from which the disturbance acts.
     pub fn onset(&self) -> usize {
         self.onset
+    }
+
+    /// Sample index recovery is timed from: the end of a transient disturbance (gust,
+    /// impulse), the start of a persistent one, 0 for those active from the start.
+    pub fn recovery_from(&self) -> usize {
+        self.recovery_from.min(self.force.len())
     }
 
     /// The disturbance during step `k` (1-based: the step about to be taken).

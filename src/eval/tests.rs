@@ -144,7 +144,7 @@ fn gust_follows_its_envelope() {
     ]);
     let dt = c.airframe.control_dt;
     let sc = EpisodeScenario::new(&c, Scenario::Gust, 11, 300);
-    assert_eq!(sc.onset(), 100);
+    assert_eq!((sc.onset(), sc.recovery_from()), (100, 200));
     let f = |k: usize| sc.disturbance(k).force_world;
     // Step k runs from (k - 1) dt: zero before 1 s, ramping, 2 N from 1.2 s to 1.8 s, zero from 2 s.
     assert_eq!(f(100), V3::zeros());
@@ -198,7 +198,7 @@ fn impulse_gives_its_momentum() {
     let c = Config::embedded();
     let dt = c.airframe.control_dt;
     let sc = EpisodeScenario::new(&c, Scenario::Impulse, 5, 1000);
-    assert_eq!(sc.onset(), 300);
+    assert_eq!((sc.onset(), sc.recovery_from()), (300, 305));
     let pushed: Vec<usize> = (1..=1000)
         .filter(|k| sc.disturbance(*k).force_world != V3::zeros())
         .collect();
@@ -227,7 +227,7 @@ fn payload_adds_mass_off_centre_and_the_pid_pays_for_it() {
     assert!((a.mass - 0.6).abs() < 1e-12);
     let cog = V3::from(a.cog_offset);
     assert!((cog.norm() - 0.1 * 0.02 / 0.6).abs() < 1e-12 && cog.z == 0.0);
-    assert_eq!(sc.onset(), 0);
+    assert_eq!((sc.onset(), sc.recovery_from()), (0, 0));
     for k in [1, 500, 1000] {
         assert_eq!(sc.disturbance(k), crate::sim::Disturbance::default());
     }
@@ -253,6 +253,7 @@ fn weak_motor_weakens_one_rotor_from_its_start() {
     let c = config(&["eval.weak_motor.motor=2", "eval.weak_motor.scale=0.7"]);
     let sc = EpisodeScenario::new(&c, Scenario::WeakMotor, 1, 1000);
     assert_eq!((sc.onset(), sc.weak_motor()), (300, Some(2)));
+    assert_eq!(sc.recovery_from(), 300);
     assert_eq!(sc.disturbance(300).thrust_scale, [1.0; 4]);
     assert_eq!(sc.disturbance(301).thrust_scale, [1.0, 1.0, 0.7, 1.0]);
     assert_eq!(sc.disturbance(301).force_world, V3::zeros());
@@ -399,7 +400,11 @@ fn a_policy_that_outputs_nan_is_an_error_naming_it() {
 
 #[test]
 fn report_files_figures_and_log_are_complete() {
-    let c = config(&["eval.gust.turbulence=0.1"]);
+    let c = config(&[
+        "eval.gust.turbulence=0.1",
+        "eval.gust.duration=0.5",
+        "eval.gust.rise=0.1",
+    ]);
     let o = opts(&c, Scenario::Gust, 2, 400);
     let mut models: Vec<Box<dyn Policy>> = vec![
         Box::new(PidPolicy::nominal(&c)),
@@ -470,7 +475,8 @@ fn report_files_figures_and_log_are_complete() {
     assert!(json["models"][0].get("trajectories").is_none());
     let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
     assert!(md.contains("| metric | pid | soft pid |"), "{md}");
-    assert!(md.contains("recovery after 3.00 s"), "{md}");
+    assert!(md.contains("recovery, timed from 3.50 s"), "{md}");
+    assert_eq!(json["models"][0]["recovery"]["onset_s"], 3.0);
     assert!(md.contains("![trajectory.svg](figures/trajectory.svg)"));
     let leftovers: Vec<_> = walk(dir.path())
         .into_iter()
