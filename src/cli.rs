@@ -16,6 +16,7 @@ use crate::config::{Config, ConfigBuilder, Scenario};
 use crate::error::{Error, Result};
 use crate::eval;
 use crate::policy::{PidPolicy, Policy};
+use crate::report;
 use crate::sim::V3;
 use crate::simtool;
 
@@ -35,6 +36,8 @@ pub enum Command {
     /// Fly models on the same seeded hover episodes; a side-by-side table, and with --out a
     /// report (report.md, report.json, SVG figures, an MCAP log for Foxglove).
     Eval(EvalArgs),
+    /// Training figures and a summary table of run folders (episodes.csv, evals.csv, ...).
+    Report(ReportArgs),
 }
 
 /// Configuration layers shared by every command.
@@ -135,6 +138,19 @@ pub struct EvalArgs {
     pub cfg: ConfigArgs,
 }
 
+/// Arguments of `wac report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// Run folders written by `wac train`.
+    #[arg(value_name = "RUN_DIR", required = true)]
+    pub runs: Vec<PathBuf>,
+    /// Write report.md, summary.json and figures/ into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+}
+
 /// Parse `X,Y,Z` into a vector.
 pub fn parse_vec3(s: &str) -> std::result::Result<V3, String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
@@ -175,7 +191,28 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Sim(a) => cmd_sim(a),
         Command::Eval(a) => cmd_eval(a),
+        Command::Report(a) => cmd_report(a),
     }
+}
+
+fn cmd_report(a: ReportArgs) -> Result<ExitCode> {
+    let config = a.cfg.build(&[])?;
+    let runs = report::load_runs(&a.runs)?;
+    let fraction = config.eval.success_fraction;
+    let summaries: Vec<_> = runs
+        .iter()
+        .map(|r| report::summarize(r, fraction))
+        .collect();
+    let stdout = std::io::stdout();
+    let mut w = stdout.lock();
+    let io = |e| Error::io("standard output", e);
+    write!(w, "{}", report::table(&summaries)).map_err(io)?;
+    if let Some(dir) = &a.out {
+        let files = report::write(dir, &runs, fraction)?;
+        writeln!(w, "wrote {} files into {}", files.len(), dir.display()).map_err(io)?;
+    }
+    w.flush().map_err(io)?;
+    Ok(ExitCode::SUCCESS)
 }
 
 fn cmd_eval(a: EvalArgs) -> Result<ExitCode> {

@@ -7,7 +7,8 @@
 //! * task: [`task`] (the hover task: observation, reward, termination, action map);
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
 //! * running: [`eval`] (seeded rollouts, hover metrics, disturbance scenarios, the report);
-//! * output: [`plot`] (SVG figures), [`mcap_log`] (Foxglove logs, optionally on a thread);
+//! * output: [`plot`] (SVG figures), [`mcap_log`] (Foxglove logs, optionally on a thread),
+//!   [`report`] (`wac report`: training figures and summary of run folders);
 //! * tools: [`simtool`] (`wac sim`);
 //! * command line: [`cli`].
 
@@ -19,6 +20,7 @@ pub mod mcap_log;
 pub mod pid;
 pub mod plot;
 pub mod policy;
+pub mod report;
 pub mod seeding;
 pub mod sim;
 pub mod simtool;

@@ -1,0 +1,860 @@
+//! `wac report RUN_DIR...`: the training figures and a summary table of one or more runs.
+//!
+//! Reads the run folder files written by `wac train` (columns are found by name, so extra
+//! columns and another order are fine):
+//!
+//! * `episodes.csv`: episode, global_step, return, length, terminated, truncated, mean_lambda,
+//!   wall_seconds (one row per training episode; `global_step` and `wall_seconds` at its end);
+//! * `evals.csv`: global_step, return_mean, return_std, crashes, time_in_band,
+//!   horizontal_drift (one row per periodic evaluation);
+//! * `timing.csv` (optional): steps, wall_seconds_per_10k, update_mean_us, update_p99_us;
+//! * `summary.json` (optional): `algo` and `seed`, if present, name the run.
+//!
+//! Figures (analogues of the paper's figures 6-8 and 13-15): return and length per episode
+//! (rolling mean +- rolling std), cumulative steps against episodes, cumulative training time,
+//! time per 10,000 steps, time of one optimisation step, and the evaluations (return +- std,
+//! time in band, horizontal drift). The table gives, per run: episodes, steps, wall time,
+//! crashes, the first evaluation meeting hover success (no crash and time in band at least
+//! `eval.success_fraction`) with its step and wall time, and the final evaluation.
+//!
+//! Touches the file system (the run folders and the output directory) and [`crate::plot`].
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::eval::output::write_atomic;
+use crate::plot::{self, Figure, LineChart, Panel, RefLine, Series};
+
+/// One training episode (a row of `episodes.csv`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct EpisodeRow {
+    /// Episode number.
+    pub episode: u64,
+    /// Environment steps at the end of the episode.
+    pub global_step: u64,
+    /// Episode return.
+    pub ret: f64,
+    /// Steps in the episode.
+    pub length: u64,
+    /// Ended in a crash.
+    pub terminated: bool,
+    /// Cut by the time limit.
+    pub truncated: bool,
+    /// Mean blend weight of the watcher (0 for QAC and DDPG).
+    pub mean_lambda: f64,
+    /// Wall time since the run started, at the end of the episode, s.
+    pub wall_seconds: f64,
+}
+
+/// One periodic evaluation (a row of `evals.csv`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct EvalRow {
+    /// Environment steps at the evaluation.
+    pub global_step: u64,
+    /// Mean return.
+    pub return_mean: f64,
+    /// Standard deviation of the return.
+    pub return_std: f64,
+    /// Crashed episodes.
+    pub crashes: u64,
+    /// Fraction of steady-window steps inside the band.
+    pub time_in_band: f64,
+    /// Horizontal drift, m.
+    pub horizontal_drift: f64,
+}
+
+/// Timing of a stretch of training (a row of `timing.csv`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct TimingRow {
+    /// Environment steps at the end of the stretch.
+    pub steps: u64,
+    /// Wall time per 10,000 environment steps, s.
+    pub wall_seconds_per_10k: f64,
+    /// Mean time of one optimisation step, us.
+    pub update_mean_us: f64,
+    /// 99th percentile of the time of one optimisation step, us.
+    pub update_p99_us: f64,
+}
+
+/// A loaded run folder.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Run {
+    /// The folder.
+    pub dir: PathBuf,
+    /// Its label: `algo-sSEED` from `summary.json`, else the folder name.
+    pub label: String,
+    /// Training episodes.
+    pub episodes: Vec<EpisodeRow>,
+    /// Periodic evaluations.
+    pub evals: Vec<EvalRow>,
+    /// Timing (empty if `timing.csv` is missing).
+    pub timing: Vec<TimingRow>,
+}
+
+/// A CSV file: header names and rows of fields.
+struct Csv {
+    name: String,
+    columns: HashMap<String, usize>,
+    rows: Vec<(usize, Vec<String>)>,
+}
+
+impl Csv {
+    fn parse(text: &str, name: &str) -> Result<Csv> {
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let Some((_, header)) = lines.next() else {
+            return Err(Error::Input(format!(
+                "{name}: empty file, expected a header row"
+            )));
+        };
+        let columns = header
+            .split(',')
+            .enumerate()
+            .map(|(i, c)| (c.trim().to_string(), i))
+            .collect();
+        let rows = lines
+            .map(|(i, l)| (i + 1, l.split(',').map(|f| f.trim().to_string()).collect()))
+            .collect();
+        Ok(Csv {
+            name: name.to_string(),
+            columns,
+            rows,
+        })
+    }
+
+    fn read(path: &Path) -> Result<Csv> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Csv::parse(&text, &path.display().to_string())
+    }
+
+    /// The indices of these columns; the error names every missing one.
+    fn columns<const N: usize>(&self, names: [&str; N]) -> Result<[usize; N]> {
+        let missing: Vec<String> = names
+            .iter()
+            .filter(|n| !self.columns.contains_key(**n))
+            .map(|n| format!("`{n}`"))
+            .collect();
+        if !missing.is_empty() {
+            let mut known: Vec<&str> = self.columns.keys().map(String::as_str).collect();
+            known.sort_unstable();
+            return Err(Error::Input(format!(
+                "{}: missing column {} (columns: {})",
+                self.name,
+                missing.join(", "),
+                known.join(", ")
+            )));
+        }
+        Ok(names.map(|n| self.columns.get(n).copied().unwrap_or(0)))
+    }
+
+    /// Field `col` of a row, parsed.
+    fn get<T: std::str::FromStr>(
+        &self,
+        row: &(usize, Vec<String>),
+        col: usize,
+        name: &str,
+    ) -> Result<T> {
+        let (line, fields) = row;
+        let raw = fields.get(col).map(String::as_str).unwrap_or("");
+        raw.parse().map_err(|_| {
+            Error::Input(format!(
+                "{}:{line}: column `{name}`: `{raw}` is not a valid value",
+                self.name
+            ))
+        })
+    }
+
+    fn flag(&self, row: &(usize, Vec<String>), col: usize, name: &str) -> Result<bool> {
+        let (line, fields) = row;
+        match fields.get(col).map(String::as_str).unwrap_or("") {
+            "1" | "true" | "True" => Ok(true),
+            "0" | "false" | "False" => Ok(false),
+            raw => Err(Error::Input(format!(
+                "{}:{line}: column `{name}`: `{raw}` is not 0/1 or true/false",
+                self.name
+            ))),
+        }
+    }
+}
+
+fn read_episodes(path: &Path) -> Result<Vec<EpisodeRow>> {
+    let c = Csv::read(path)?;
+    let [e, g, r, l, te, tr, lam, w] = c.columns([
+        "episode",
+        "global_step",
+        "return",
+        "length",
+        "terminated",
+        "truncated",
+        "mean_lambda",
+        "wall_seconds",
+    ])?;
+    c.rows
+        .iter()
+        .map(|row| {
+            Ok(EpisodeRow {
+                episode: c.get(row, e, "episode")?,
+                global_step: c.get(row, g, "global_step")?,
+                ret: c.get(row, r, "return")?,
+                length: c.get(row, l, "length")?,
+                terminated: c.flag(row, te, "terminated")?,
+                truncated: c.flag(row, tr, "truncated")?,
+                mean_lambda: c.get(row, lam, "mean_lambda")?,
+                wall_seconds: c.get(row, w, "wall_seconds")?,
+            })
+        })
+        .collect()
+}
+
+fn read_evals(path: &Path) -> Result<Vec<EvalRow>> {
+    let c = Csv::read(path)?;
+    let [g, m, s, cr, b, d] = c.columns([
+        "global_step",
+        "return_mean",
+        "return_std",
+        "crashes",
+        "time_in_band",
+        "horizontal_drift",
+    ])?;
+    c.rows
+        .iter()
+        .map(|row| {
+            Ok(EvalRow {
+                global_step: c.get(row, g, "global_step")?,
+                return_mean: c.get(row, m, "return_mean")?,
+                return_std: c.get(row, s, "return_std")?,
+                crashes: c.get(row, cr, "crashes")?,
+                time_in_band: c.get(row, b, "time_in_band")?,
+                horizontal_drift: c.get(row, d, "horizontal_drift")?,
+            })
+        })
+        .collect()
+}
+
+fn read_timing(path: &Path) -> Result<Vec<TimingRow>> {
+    let c = Csv::read(path)?;
+    let [s, w, m, p] = c.columns([
+        "steps",
+        "wall_seconds_per_10k",
+        "update_mean_us",
+        "update_p99_us",
+    ])?;
+    c.rows
+        .iter()
+        .map(|row| {
+            Ok(TimingRow {
+                steps: c.get(row, s, "steps")?,
+                wall_seconds_per_10k: c.get(row, w, "wall_seconds_per_10k")?,
+                update_mean_us: c.get(row, m, "update_mean_us")?,
+                update_p99_us: c.get(row, p, "update_p99_us")?,
+            })
+        })
+        .collect()
+}
+
+/// Load a run folder. `episodes.csv` and `evals.csv` are required, `timing.csv` and
+/// `summary.json` optional.
+pub fn load_run(dir: &Path) -> Result<Run> {
+    if !dir.is_dir() {
+        return Err(Error::Input(format!("{}: not a run folder", dir.display())));
+    }
+    let episodes = read_episodes(&dir.join("episodes.csv"))?;
+    let evals = read_evals(&dir.join("evals.csv"))?;
+    let timing_path = dir.join("timing.csv");
+    let timing = if timing_path.exists() {
+        read_timing(&timing_path)?
+    } else {
+        Vec::new()
+    };
+    let folder = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| dir.display().to_string());
+    let label = match std::fs::read(dir.join("summary.json")) {
+        Ok(bytes) => {
+            let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
+                Error::Input(format!("{}: {e}", dir.join("summary.json").display()))
+            })?;
+            match (v.get("algo").and_then(|a| a.as_str()), v.get("seed")) {
+                (Some(a), Some(s)) => format!("{a}-s{s}"),
+                (Some(a), None) => a.to_string(),
+                _ => folder,
+            }
+        }
+        Err(_) => folder,
+    };
+    Ok(Run {
+        dir: dir.to_path_buf(),
+        label,
+        episodes,
+        evals,
+        timing,
+    })
+}
+
+/// Load several run folders; repeated labels get `#2`, `#3`, ...
+pub fn load_runs(dirs: &[PathBuf]) -> Result<Vec<Run>> {
+    let mut runs: Vec<Run> = Vec::with_capacity(dirs.len());
+    for d in dirs {
+        let mut r = load_run(d)?;
+        let base = r.label.clone();
+        let mut k = 2;
+        while runs.iter().any(|o| o.label == r.label) {
+            r.label = format!("{base}#{k}");
+            k += 1;
+        }
+        runs.push(r);
+    }
+    Ok(runs)
+}
+
+/// The summary of one run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunSummary {
+    /// Run label.
+    pub label: String,
+    /// Training episodes.
+    pub episodes: usize,
+    /// Environment steps.
+    pub steps: u64,
+    /// Wall time, s.
+    pub wall_seconds: f64,
+    /// Training episodes that crashed.
+    pub crashes: usize,
+    /// Evaluations.
+    pub evaluations: usize,
+    /// Evaluations meeting hover success.
+    pub successful_evaluations: usize,
+    /// Steps at the first evaluation meeting hover success.
+    pub first_success_step: Option<u64>,
+    /// Wall time at that step (interpolated between episode ends), s.
+    pub first_success_seconds: Option<f64>,
+    /// Episodes completed by that step.
+    pub first_success_episodes: Option<usize>,
+    /// The last evaluation.
+    pub final_evaluation: Option<EvalRow>,
+}
+
+/// Wall time at environment step `step`, interpolated between episode ends.
+pub fn wall_time_at(episodes: &[EpisodeRow], step: u64) -> Option<f64> {
+    let after = episodes.iter().position(|e| e.global_step >= step)?;
+    let e1 = &episodes[after];
+    let (s0, w0) = match after.checked_sub(1) {
+        Some(i) => (episodes[i].global_step, episodes[i].wall_seconds),
+        None => (0, 0.0),
+    };
+    if e1.global_step == s0 {
+        return Some(e1.wall_seconds);
+    }
+    let f = (step.saturating_sub(s0)) as f64 / (e1.global_step - s0) as f64;
+    Some(w0 + f * (e1.wall_seconds - w0))
+}
+
+/// Summarise a run; an evaluation meets hover success with no crash and
+/// `time_in_band >= success_fraction`.
+pub fn summarize(run: &Run, success_fraction: f64) -> RunSummary {
+    let ok = |e: &&EvalRow| e.crashes == 0 && e.time_in_band >= success_fraction;
+    let first = run.evals.iter().find(ok);
+    let step = first.map(|e| e.global_step);
+    RunSummary {
+        label: run.label.clone(),
+        episodes: run.episodes.len(),
+        steps: run.episodes.last().map_or(0, |e| e.global_step),
+        wall_seconds: run.episodes.last().map_or(0.0, |e| e.wall_seconds),
+        crashes: run.episodes.iter().filter(|e| e.terminated).count(),
+        evaluations: run.evals.len(),
+        successful_evaluations: run.evals.iter().filter(ok).count(),
+        first_success_step: step,
+        first_success_seconds: step.and_then(|s| wall_time_at(&run.episodes, s)),
+        first_success_episodes: step
+            .map(|s| run.episodes.iter().filter(|e| e.global_step <= s).count()),
+        final_evaluation: run.evals.last().copied(),
+    }
+}
+
+/// The summary table for the terminal: one row per run.
+pub fn table(summaries: &[RunSummary]) -> String {
+    let head = [
+        "run",
+        "episodes",
+        "steps",
+        "wall (s)",
+        "crashes",
+        "evals ok",
+        "first success: step",
+        "wall (s)",
+        "episodes",
+        "final eval: return",
+        "crashes",
+        "in band",
+        "drift (m)",
+    ];
+    let rows: Vec<Vec<String>> = summaries
+        .iter()
+        .map(|s| {
+            let opt = |v: Option<String>| v.unwrap_or_else(|| "-".to_string());
+            let fe = s.final_evaluation;
+            vec![
+                s.label.clone(),
+                s.episodes.to_string(),
+                s.steps.to_string(),
+                format!("{:.1}", s.wall_seconds),
+                s.crashes.to_string(),
+                format!("{}/{}", s.successful_evaluations, s.evaluations),
+                opt(s.first_success_step.map(|x| x.to_string())),
+                opt(s.first_success_seconds.map(|x| format!("{x:.1}"))),
+                opt(s.first_success_episodes.map(|x| x.to_string())),
+                opt(fe.map(|e| format!("{:.0} +- {:.0}", e.return_mean, e.return_std))),
+                opt(fe.map(|e| e.crashes.to_string())),
+                opt(fe.map(|e| format!("{:.1}%", 100.0 * e.time_in_band))),
+                opt(fe.map(|e| plot::fmt_value(e.horizontal_drift))),
+            ]
+        })
+        .collect();
+    let widths: Vec<usize> = (0..head.len())
+        .map(|j| {
+            rows.iter()
+                .map(|r| r[j].chars().count())
+                .chain([head[j].len()])
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let mut out = String::new();
+    let line = |out: &mut String, cells: &[&str]| {
+        for (j, c) in cells.iter().enumerate() {
+            let w = widths[j];
+            if j == 0 {
+                let _ = write!(out, "{c:<w$}");
+            } else {
+                let _ = write!(out, "  {c:>w$}");
+            }
+        }
+        out.push('\n');
+    };
+    line(&mut out, &head);
+    let rule: Vec<String> = widths.iter().map(|w| "-".repeat(*w)).collect();
+    line(
+        &mut out,
+        &rule.iter().map(String::as_str).collect::<Vec<_>>(),
+    );
+    for r in &rows {
+        line(&mut out, &r.iter().map(String::as_str).collect::<Vec<_>>());
+    }
+    out
+}
+
+/// Rolling mean and population std over the last `window` values (fewer at the start).
+pub fn rolling(values: &[f64], window: usize) -> Vec<(f64, f64)> {
+    let w = window.max(1);
+    (0..values.len())
+        .map(|i| {
+            let s = &values[(i + 1).saturating_sub(w)..=i];
+            let n = s.len() as f64;
+            let m = s.iter().sum::<f64>() / n;
+            let var = s.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
+            (m, var.sqrt())
+        })
+        .collect()
+}
+
+/// Window of the rolling statistics: about a fiftieth of the longest run, at least 1.
+fn window(runs: &[Run]) -> usize {
+    (runs.iter().map(|r| r.episodes.len()).max().unwrap_or(0) / 50).max(1)
+}
+
+fn rolling_series(runs: &[Run], value: impl Fn(&EpisodeRow) -> f64) -> Vec<Series> {
+    let w = window(runs);
+    runs.iter()
+        .map(|r| {
+            let v: Vec<f64> = r.episodes.iter().map(&value).collect();
+            let st = rolling(&v, w);
+            let x = r.episodes.iter().map(|e| e.episode as f64);
+            let pts = x.clone().zip(&st).map(|(x, (m, _))| (x, *m)).collect();
+            let band = x.zip(&st).map(|(x, (m, s))| (x, m - s, m + s)).collect();
+            Series::new(r.label.clone(), pts).with_band(band)
+        })
+        .collect()
+}
+
+fn line(title: &str, x: &str, y: &str, series: Vec<Series>) -> Panel {
+    Panel::Line(LineChart {
+        title: title.into(),
+        x_label: x.into(),
+        y_label: y.into(),
+        series,
+        ..LineChart::default()
+    })
+}
+
+/// Every training figure: (file name, SVG text). Timing figures only if some run has timing.
+pub fn figures(runs: &[Run], success_fraction: f64) -> Vec<(String, String)> {
+    let w = window(runs);
+    let per = |s: &str| {
+        if w > 1 {
+            format!("{s} (mean +- std of the last {w} episodes)")
+        } else {
+            s.to_string()
+        }
+    };
+    let mut out = vec![
+        (
+            "reward.svg",
+            Figure::new(
+                "",
+                1,
+                vec![line(
+                    &per("Return per episode"),
+                    "episode",
+                    "return",
+                    rolling_series(runs, |e| e.ret),
+                )],
+            ),
+        ),
+        (
+            "episode_length.svg",
+            Figure::new(
+                "",
+                1,
+                vec![line(
+                    &per("Steps per episode"),
+                    "episode",
+                    "steps",
+                    rolling_series(runs, |e| e.length as f64),
+                )],
+            ),
+        ),
+        (
+            "cumulative_steps.svg",
+            Figure::new(
+                "",
+                1,
+                vec![line(
+                    "Cumulative steps",
+                    "episode",
+                    "environment steps",
+                    runs.iter()
+                        .map(|r| {
+                            let pts = r
+                                .episodes
+                                .iter()
+                                .map(|e| (e.episode as f64, e.global_step as f64))
+                                .collect();
+                            Series::new(r.label.clone(), pts)
+                        })
+                        .collect(),
+                )],
+            ),
+        ),
+        (
+            "training_time.svg",
+            Figure::new(
+                "",
+                1,
+                vec![line(
+                    "Cumulative training time",
+                    "environment steps",
+                    "wall time (s)",
+                    runs.iter()
+                        .map(|r| {
+                            let pts = r
+                                .episodes
+                                .iter()
+                                .map(|e| (e.global_step as f64, e.wall_seconds))
+                                .collect();
+                            Series::new(r.label.clone(), pts)
+                        })
+                        .collect(),
+                )],
+            ),
+        ),
+    ];
+    let evals = |f: fn(&EvalRow) -> f64| -> Vec<Series> {
+        runs.iter()
+            .map(|r| {
+                Series::new(
+                    r.label.clone(),
+                    r.evals
+                        .iter()
+                        .map(|e| (e.global_step as f64, f(e)))
+                        .collect(),
+                )
+            })
+            .collect()
+    };
+    let mut ret = evals(|e| e.return_mean);
+    for (s, r) in ret.iter_mut().zip(runs) {
+        s.band = r
+            .evals
+            .iter()
+            .map(|e| {
+                (
+                    e.global_step as f64,
+                    e.return_mean - e.return_std,
+                    e.return_mean + e.return_std,
+                )
+            })
+            .collect();
+    }
+    let mut band = LineChart {
+        title: "Time in band".into(),
+        x_label: "environment steps".into(),
+        y_label: "fraction of steps".into(),
+        series: evals(|e| e.time_in_band),
+        ..LineChart::default()
+    };
+    band.ref_lines
+        .push(RefLine::y(success_fraction, "hover success"));
+    out.push((
+        "evaluation.svg",
+        Figure::new(
+            "Periodic evaluation",
+            1,
+            vec![
+                line("Return (mean +- std)", "environment steps", "return", ret),
+                Panel::Line(band),
+                line(
+                    "Crashes",
+                    "environment steps",
+                    "episodes",
+                    evals(|e| e.crashes as f64),
+                ),
+                line(
+                    "Horizontal drift",
+                    "environment steps",
+                    "drift (m)",
+                    evals(|e| e.horizontal_drift),
+                ),
+            ],
+        ),
+    ));
+    let timed: Vec<&Run> = runs.iter().filter(|r| !r.timing.is_empty()).collect();
+    if !timed.is_empty() {
+        let series = |f: fn(&TimingRow) -> f64| -> Vec<Series> {
+            timed
+                .iter()
+                .map(|r| {
+                    Series::new(
+                        r.label.clone(),
+                        r.timing.iter().map(|t| (t.steps as f64, f(t))).collect(),
+                    )
+                })
+                .collect()
+        };
+        out.push((
+            "time_per_10k.svg",
+            Figure::new(
+                "",
+                1,
+                vec![line(
+                    "Wall time per 10,000 steps",
+                    "environment steps",
+                    "wall time (s)",
+                    series(|t| t.wall_seconds_per_10k),
+                )],
+            ),
+        ));
+        let mut upd = series(|t| t.update_mean_us);
+        for (i, (s, r)) in series(|t| t.update_p99_us)
+            .into_iter()
+            .zip(&timed)
+            .enumerate()
+        {
+            upd.push(
+                Series::new(format!("{} p99", r.label), s.points)
+                    .with_color(plot::color(i))
+                    .dashed(),
+            );
+        }
+        out.push((
+            "update_time.svg",
+            Figure::new(
+                "",
+                1,
+                vec![line(
+                    "Time of one optimisation step (mean; p99 dashed)",
+                    "environment steps",
+                    "time (us)",
+                    upd,
+                )],
+            ),
+        ));
+    }
+    out.into_iter()
+        .map(|(n, f)| (n.to_string(), f.to_svg()))
+        .collect()
+}
+
+/// Write `report.md`, `summary.json` and `figures/*.svg` for these runs into `dir`.
+pub fn write(dir: &Path, runs: &[Run], success_fraction: f64) -> Result<Vec<PathBuf>> {
+    let fig_dir = dir.join("figures");
+    std::fs::create_dir_all(&fig_dir).map_err(|e| Error::io(&fig_dir, e))?;
+    let mut files = Vec::new();
+    let figs = figures(runs, success_fraction);
+    for (name, svg) in &figs {
+        let p = fig_dir.join(name);
+        write_atomic(&p, svg.as_bytes())?;
+        files.push(p);
+    }
+    let summaries: Vec<RunSummary> = runs
+        .iter()
+        .map(|r| summarize(r, success_fraction))
+        .collect();
+    let json = serde_json::to_vec_pretty(&summaries)
+        .map_err(|e| Error::Other(format!("cannot serialise the summary: {e}")))?;
+    let p = dir.join("summary.json");
+    write_atomic(&p, &json)?;
+    files.push(p);
+    let mut md = String::from("# Training report\n\n");
+    for r in runs {
+        let _ = writeln!(md, "- `{}`: {}", r.label, r.dir.display());
+    }
+    let _ = writeln!(
+        md,
+        "\nHover success: an evaluation with no crash and at least {:.1}% of its steady-window \
+         steps in the band.\n\n```text\n{}```\n",
+        100.0 * success_fraction,
+        table(&summaries)
+    );
+    for (name, _) in &figs {
+        let _ = writeln!(md, "![{name}](figures/{name})\n");
+    }
+    let p = dir.join("report.md");
+    write_atomic(&p, md.as_bytes())?;
+    files.push(p);
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write_run(dir: &Path, evals: &str) {
+        std::fs::create_dir_all(dir).unwrap();
+        let mut ep = String::from(
+            "episode,global_step,return,length,terminated,truncated,mean_lambda,wall_seconds\n",
+        );
+        // Ten episodes of 100 steps, 2 s each; the first four crash.
+        for i in 0..10 {
+            let crash = u8::from(i < 4);
+            let _ = writeln!(
+                ep,
+                "{i},{},{},100,{crash},{},0.5,{}",
+                (i + 1) * 100,
+                100 * i,
+                1 - crash,
+                2 * (i + 1)
+            );
+        }
+        std::fs::write(dir.join("episodes.csv"), ep).unwrap();
+        std::fs::write(dir.join("evals.csv"), evals).unwrap();
+        std::fs::write(
+            dir.join("timing.csv"),
+            "steps,wall_seconds_per_10k,update_mean_us,update_p99_us\n500,10,300,900\n1000,11,310,950\n",
+        )
+        .unwrap();
+        std::fs::write(dir.join("summary.json"), r#"{"algo": "wac", "seed": 3}"#).unwrap();
+    }
+
+    const EVALS: &str = "global_step,return_mean,return_std,crashes,time_in_band,horizontal_drift,extra\n\
+        300,100,10,2,0.5,1.0,x\n\
+        450,900,20,0,0.97,0.5,x\n\
+        600,950,5,0,0.90,0.4,x\n\
+        1000,990,5,0,0.99,0.3,x\n";
+
+    #[test]
+    fn summary_of_a_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = dir.path().join("wac-s3-x");
+        write_run(&run_dir, EVALS);
+        let run = load_run(&run_dir).unwrap();
+        assert_eq!(run.label, "wac-s3");
+        assert_eq!(
+            (run.episodes.len(), run.evals.len(), run.timing.len()),
+            (10, 4, 2)
+        );
+        let s = summarize(&run, 0.95);
+        assert_eq!((s.episodes, s.steps, s.crashes), (10, 1000, 4));
+        assert_eq!(s.wall_seconds, 20.0);
+        assert_eq!((s.successful_evaluations, s.evaluations), (2, 4));
+        assert_eq!(s.first_success_step, Some(450));
+        // Step 450 is half-way through episode 4 (steps 400-500, 8-10 s).
+        assert_eq!(s.first_success_seconds, Some(9.0));
+        assert_eq!(s.first_success_episodes, Some(4));
+        assert_eq!(s.final_evaluation.map(|e| e.global_step), Some(1000));
+        assert_eq!(wall_time_at(&run.episodes, 50), Some(1.0));
+        assert_eq!(wall_time_at(&run.episodes, 5000), None);
+        let t = table(&[s]);
+        assert!(t.lines().nth(2).unwrap().starts_with("wac-s3"), "{t}");
+
+        let out = dir.path().join("rep");
+        let runs = load_runs(&[run_dir.clone(), run_dir]).unwrap();
+        assert_eq!(runs[1].label, "wac-s3#2");
+        let files = write(&out, &runs, 0.95).unwrap();
+        assert_eq!(files.len(), 7 + 2);
+        for f in &files {
+            if f.extension().is_some_and(|e| e == "svg") {
+                let svg = std::fs::read_to_string(f).unwrap();
+                for panel in crate::plot::tests::series_names(&svg) {
+                    assert!(
+                        panel.len() >= 2 && panel[..2] == ["wac-s3", "wac-s3#2"],
+                        "{f:?}: {panel:?}"
+                    );
+                }
+            }
+        }
+        let svg = std::fs::read_to_string(out.join("figures/update_time.svg")).unwrap();
+        assert_eq!(
+            crate::plot::tests::series_names(&svg)[0],
+            ["wac-s3", "wac-s3#2", "wac-s3 p99", "wac-s3#2 p99"]
+        );
+    }
+
+    #[test]
+    fn rolling_statistics() {
+        let r = rolling(&[1.0, 3.0, 5.0, 7.0], 2);
+        assert_eq!(r, vec![(1.0, 0.0), (2.0, 1.0), (4.0, 1.0), (6.0, 1.0)]);
+    }
+
+    #[test]
+    fn malformed_files_are_errors_that_say_where() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().join("r");
+        write_run(&d, "global_step,return_mean\n1,2\n");
+        let e = load_run(&d).unwrap_err().to_string();
+        assert!(
+            e.contains("evals.csv: missing column `return_std`, `crashes`, `time_in_band`"),
+            "{e}"
+        );
+        write_run(&d, EVALS);
+        std::fs::write(
+            d.join("episodes.csv"),
+            "episode,global_step,return,length,terminated,truncated,mean_lambda,wall_seconds\n\
+             0,100,5,100,maybe,0,0,1\n",
+        )
+        .unwrap();
+        let e = load_run(&d).unwrap_err().to_string();
+        assert!(
+            e.contains("episodes.csv:2: column `terminated`: `maybe`"),
+            "{e}"
+        );
+        std::fs::write(
+            d.join("episodes.csv"),
+            "episode,global_step,return,length,terminated,truncated,mean_lambda,wall_seconds\n\n\
+             0,100,five,100,1,0,0,1\n",
+        )
+        .unwrap();
+        let e = load_run(&d).unwrap_err().to_string();
+        assert!(e.contains("episodes.csv:3: column `return`: `five`"), "{e}");
+        let e = load_run(&dir.path().join("missing"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not a run folder"), "{e}");
+    }
+}
