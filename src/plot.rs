@@ -594,9 +594,18 @@ fn line_panel(out: &mut String, index: usize, c: &LineChart, r: Rect) {
         )
     } else {
         if y0 <= y1 {
+            // A little room above and below, but never across zero.
             let pad = 0.04 * (y1 - y0);
-            y0 -= pad;
-            y1 += pad;
+            y0 = if y0 >= 0.0 {
+                (y0 - pad).max(0.0)
+            } else {
+                y0 - pad
+            };
+            y1 = if y1 <= 0.0 {
+                (y1 + pad).min(0.0)
+            } else {
+                y1 + pad
+            };
         }
         (Axis::new(x0, x1, 8, true), Axis::new(y0, y1, 5, true))
     };
