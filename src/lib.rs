@@ -9,6 +9,9 @@
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
 //! * learning: [`nn`] (hand-written networks, Adam, weights on disk), [`rl`] (the actor-critic
 //!   update of QAC, DDPG and WAC);
+//! * running: [`eval`] (seeded rollouts, hover metrics, disturbance scenarios, the report);
+//! * output: [`plot`] (SVG figures), [`mcap_log`] (Foxglove logs, optionally on a thread),
+//!   [`report`] (`wac report`: training figures and summary of run folders);
 //! * tools: [`simtool`] (`wac sim`);
 //! * flight: [`fly`] (the WACL v1 codec, the UDP link, the mode machine and failsafes);
 //! * command line: [`cli`].
@@ -16,12 +19,16 @@
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod eval;
 pub mod fly;
 pub mod frames;
 pub mod fsio;
+pub mod mcap_log;
 pub mod nn;
 pub mod pid;
+pub mod plot;
 pub mod policy;
+pub mod report;
 pub mod rl;
 pub mod seeding;
 pub mod signals;
