@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::eval::output::write_atomic;
+use crate::fsio::write_atomic;
 use crate::plot::{self, Figure, LineChart, Panel, RefLine, Series};
 
 /// One training episode (a row of `episodes.csv`).

@@ -30,14 +30,7 @@ use crate::mcap_log::{
 };
 use crate::plot::{self, BarChart, BarSeries, Figure, LineChart, Panel, RefLine, RefPoint, Series};
 
-/// Write `bytes` to `path` atomically: a temporary file beside it, then a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(".tmp");
-    let tmp = path.with_file_name(name);
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
-}
+use crate::fsio::write_atomic;
 
 fn f3(v: f64) -> String {
     plot::fmt_value(v)

@@ -172,8 +172,8 @@ impl Watcher {
                 &self.limits,
                 Some(&mut self.ws_jac[j]),
             );
-            for i in 0..ACT_DIM {
-                let a = self.mapper.to_action(volts[i]);
+            for (i, u) in volts.iter().enumerate() {
+                let a = self.mapper.to_action(*u);
                 self.ws_sat[j][i] = a <= -1.0 || a >= 1.0;
                 self.ws_aw[(i, j)] = Real::of_f64(a);
             }
@@ -241,8 +241,8 @@ mod tests {
             assert_eq!(wa.multipliers, [1.0; N_ADJUSTABLE]);
             let u = pid.act(&obs);
             let a = mapper.action(&u);
-            for i in 0..ACT_DIM {
-                assert!((wa.action[i] - a[i]).abs() < 1e-12);
+            for (x, y) in wa.action.iter().zip(a) {
+                assert!((x - y).abs() < 1e-12);
             }
             obs = task.step(&mapper.volts(&wa.action)).unwrap().obs;
         }
