@@ -49,3 +49,13 @@ impl Policy for PidPolicy {
         self.pid.act(obs, &self.gains)
     }
 }
+
+/// Load a trained policy from a checkpoint folder or a run folder (its best checkpoint).
+///
+/// NOTE: placeholder until the training checkpoint format lands; it always fails cleanly.
+pub fn load_policy(path: &std::path::Path, _config: &Config) -> crate::Result<Box<dyn Policy>> {
+    Err(crate::Error::Model(format!(
+        "{}: loading trained policies is not wired yet",
+        path.display()
+    )))
+}
