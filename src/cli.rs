@@ -31,6 +31,8 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Train a hover policy (WAC, DDPG or QAC) and print its hover report.
+    Train(TrainArgs),
     /// Run the quadrotor simulator: replay motor voltages or fly the nominal PID, CSV out.
     Sim(SimArgs),
     /// Fly models on the same seeded hover episodes; a side-by-side table, and with --out a
@@ -43,7 +45,8 @@ pub enum Command {
 /// Configuration layers shared by every command.
 #[derive(Debug, Args, Clone, Default)]
 pub struct ConfigArgs {
-    /// A TOML file overriding the built-in defaults (only the keys it sets change).
+    /// A TOML file overriding the built-in defaults (only the keys it sets change), or the
+    /// name of a built-in preset: wac, ddpg, qac, paper.
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
     /// Override one key, e.g. `--set airframe.mass=0.6` (repeatable; applied last).
@@ -60,13 +63,59 @@ impl ConfigArgs {
             b.overlay_str(text, name)?;
         }
         if let Some(path) = &self.config {
-            b.overlay_file(path)?;
+            match crate::config::preset(&path.to_string_lossy()) {
+                Some(text) if !path.exists() => {
+                    b.overlay_str(text, &format!("preset {}", path.display()))?;
+                }
+                _ => {
+                    b.overlay_file(path)?;
+                }
+            }
         }
         for s in &self.set {
             b.set(s)?;
         }
         b.build()
     }
+}
+
+/// The learning algorithm on the command line.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum AlgoArg {
+    /// Watcher-actor-critic: DDPG plus the PID watcher.
+    Wac,
+    /// Deep deterministic policy gradient.
+    Ddpg,
+    /// Actor-critic on Q without target networks.
+    Qac,
+}
+
+/// Arguments of `wac train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Learning algorithm (default: train.algo of the configuration, `wac`).
+    #[arg(long, value_enum)]
+    pub algo: Option<AlgoArg>,
+    /// Master seed (default: train.seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Total environment steps (default: train.steps). With --resume, may extend the run.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// The run folder (default: runs/<algo>-s<seed>-<time>/).
+    #[arg(long, value_name = "DIR", conflicts_with = "resume")]
+    pub out: Option<PathBuf>,
+    /// Continue the run in RUN_DIR from its latest checkpoint, with its own configuration.
+    #[arg(long, value_name = "RUN_DIR")]
+    pub resume: Option<PathBuf>,
+    /// No progress output.
+    #[arg(long, short)]
+    pub quiet: bool,
+    /// Do not evaluate the trained policy at the end (the hover report).
+    #[arg(long)]
+    pub no_report: bool,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
 }
 
 /// What flies the simulated vehicle in `wac sim`.
@@ -189,6 +238,7 @@ pub fn run() -> Result<ExitCode> {
 /// Run one parsed command line.
 pub fn dispatch(cli: Cli) -> Result<ExitCode> {
     match cli.command {
+        Command::Train(a) => cmd_train(a),
         Command::Sim(a) => cmd_sim(a),
         Command::Eval(a) => cmd_eval(a),
         Command::Report(a) => cmd_report(a),
@@ -229,11 +279,8 @@ fn cmd_eval(a: EvalArgs) -> Result<ExitCode> {
     if a.pid {
         models.push(Box::new(PidPolicy::nominal(&config)));
     }
-    if let Some(path) = a.models.first() {
-        return Err(Error::Model(format!(
-            "{}: loading trained models is not wired yet (use --pid)",
-            path.display()
-        )));
+    for path in &a.models {
+        models.push(crate::train::checkpoint::load_policy(path)?);
     }
     if models.is_empty() {
         return Err(Error::Input("give MODEL paths or --pid".into()));
@@ -254,6 +301,98 @@ fn cmd_eval(a: EvalArgs) -> Result<ExitCode> {
         .map_err(io)?;
     }
     w.flush().map_err(io)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_train(a: TrainArgs) -> Result<ExitCode> {
+    let config = match &a.resume {
+        Some(dir) => {
+            // A resumed run keeps its own configuration; only the total steps may change.
+            if a.cfg.config.is_some()
+                || !a.cfg.set.is_empty()
+                || a.algo.is_some()
+                || a.seed.is_some()
+            {
+                return Err(Error::Input(
+                    "--resume continues a run with its own config.toml; only --steps may be given with it".into(),
+                ));
+            }
+            let mut b = ConfigBuilder::new();
+            b.overlay_file(&dir.join("config.toml"))?;
+            if let Some(n) = a.steps {
+                b.set(&format!("train.steps={n}"))?;
+            }
+            b.build()?
+        }
+        None => {
+            let mut cfg = a.cfg.clone();
+            if let Some(algo) = a.algo {
+                let name = match algo {
+                    AlgoArg::Wac => "wac",
+                    AlgoArg::Ddpg => "ddpg",
+                    AlgoArg::Qac => "qac",
+                };
+                cfg.set.push(format!("train.algo={name}"));
+            }
+            if let Some(seed) = a.seed {
+                cfg.set.push(format!("train.seed={seed}"));
+            }
+            if let Some(n) = a.steps {
+                cfg.set.push(format!("train.steps={n}"));
+            }
+            cfg.build(&[])?
+        }
+    };
+    let opts = crate::train::TrainOptions {
+        out: a.out.clone(),
+        resume: a.resume.clone(),
+        quiet: a.quiet,
+        runs_root: PathBuf::from("runs"),
+    };
+    let outcome = crate::train::train(&config, &opts)?;
+    let s = &outcome.summary;
+    let dir = outcome.run_dir.display();
+    println!(
+        "{} seed {}: {} steps, {} episodes ({} crashed), {:.1} s, {:.0} steps/s, {:.0} us per update",
+        s.algo,
+        s.seed,
+        s.steps,
+        s.episodes,
+        s.crashes,
+        s.wall_seconds,
+        s.steps_per_second,
+        s.update_mean_us
+    );
+    match &s.first_success {
+        Some(f) => println!(
+            "hover success first held at step {} ({:.1} s, {} episodes)",
+            f.step, f.wall_seconds, f.episodes
+        ),
+        None => println!("hover success was not reached in {} steps", s.steps),
+    }
+    if s.interrupted {
+        println!("interrupted: checkpoint saved; continue with `wac train --resume {dir}`");
+        return Ok(ExitCode::from(130));
+    }
+    println!("run folder: {dir}");
+    if !a.no_report {
+        let mut models = vec![
+            crate::train::checkpoint::load_policy(&outcome.run_dir)?,
+            Box::new(PidPolicy::nominal(&config)) as Box<dyn Policy>,
+        ];
+        let opts = eval::EvalOptions::from_config(&config);
+        let report = eval::evaluate_models(&config, &mut models, &opts)?;
+        println!(
+            "\nhover report: the best checkpoint beside the nominal PID, {} held-out episodes",
+            opts.episodes
+        );
+        print!("{}", eval::output::table(&report));
+        eval::write_report(&outcome.run_dir.join("report"), &report)?;
+        println!(
+            "report written to {}",
+            outcome.run_dir.join("report").display()
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -21,6 +21,23 @@ use crate::error::{Error, Result};
 /// The embedded default configuration (`configs/wac.toml`).
 pub const DEFAULT_TOML: &str = include_str!("../configs/wac.toml");
 
+/// The presets of `configs/`, embedded: `--config NAME` uses one when no file NAME exists.
+pub const PRESETS: [(&str, &str); 4] = [
+    ("wac", DEFAULT_TOML),
+    ("ddpg", include_str!("../configs/ddpg.toml")),
+    ("qac", include_str!("../configs/qac.toml")),
+    ("paper", include_str!("../configs/paper.toml")),
+];
+
+/// The text of preset `name` (also accepts `configs/NAME.toml` spelled out).
+pub fn preset(name: &str) -> Option<&'static str> {
+    let base = name
+        .strip_prefix("configs/")
+        .unwrap_or(name)
+        .trim_end_matches(".toml");
+    PRESETS.iter().find(|(n, _)| *n == base).map(|(_, t)| *t)
+}
+
 // =============================================================================================
 // Sections
 // =============================================================================================
@@ -333,6 +350,18 @@ impl std::fmt::Display for Algo {
     }
 }
 
+/// When a checkpoint carries the replay buffer (needed to resume exactly).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReplayCheckpoint {
+    /// On an interruption and at the end of the run (periodic checkpoints stay small).
+    Exit,
+    /// With every checkpoint.
+    Always,
+    /// Never: a resume refills the buffer from empty.
+    Never,
+}
+
 /// The training loop and the learner's hyperparameters (method.md section 7).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -377,6 +406,8 @@ pub struct TrainConfig {
     pub stop_after_successes: u32,
     /// Seconds between plain progress lines when stdout is not a terminal.
     pub progress_seconds: f64,
+    /// When checkpoints carry the replay buffer.
+    pub checkpoint_replay: ReplayCheckpoint,
 }
 
 impl TrainConfig {

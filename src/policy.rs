@@ -6,8 +6,9 @@
 //! Touches [`crate::task`] (observation and action types) and [`crate::pid`].
 
 use crate::config::Config;
+use crate::nn::{ActorInference, Mlp, Real};
 use crate::pid::{Gains, Limits, Pid};
-use crate::task::{Action, Obs};
+use crate::task::{Action, ActionMapper, Obs};
 
 /// A controller for the hover task: observation in, motor volts out.
 pub trait Policy {
@@ -50,12 +51,38 @@ impl Policy for PidPolicy {
     }
 }
 
-/// Load a trained policy from a checkpoint folder or a run folder (its best checkpoint).
-///
-/// NOTE: placeholder until the training checkpoint format lands; it always fails cleanly.
-pub fn load_policy(path: &std::path::Path, _config: &Config) -> crate::Result<Box<dyn Policy>> {
-    Err(crate::Error::Model(format!(
-        "{}: loading trained policies is not wired yet",
-        path.display()
-    )))
+/// A trained actor as a [`Policy`]: the deterministic mu(s), mapped to volts by the task's
+/// action map. Allocates nothing per call.
+#[derive(Clone, Debug)]
+pub struct ActorPolicy {
+    infer: ActorInference<Real>,
+    mapper: ActionMapper,
+    name: String,
+}
+
+impl ActorPolicy {
+    /// Wrap `actor` (copied) with the action map of `config`.
+    pub fn new(actor: &Mlp<Real>, config: &Config, name: &str) -> crate::Result<Self> {
+        Ok(ActorPolicy {
+            infer: ActorInference::new(actor)?,
+            mapper: ActionMapper::new(config.task.action_map, &config.airframe),
+            name: name.to_string(),
+        })
+    }
+
+    /// The actor's normalised action for `obs`.
+    pub fn action(&mut self, obs: &Obs) -> Action {
+        self.infer.forward(obs)
+    }
+}
+
+impl Policy for ActorPolicy {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn reset(&mut self) {}
+    fn act(&mut self, obs: &Obs) -> Action {
+        let a = self.infer.forward(obs);
+        self.mapper.volts(&a)
+    }
 }

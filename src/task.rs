@@ -228,6 +228,13 @@ impl HoverTask {
         self.obs()
     }
 
+    /// Put the vehicle in `state`, `t` steps into an episode (resuming from a checkpoint).
+    pub fn restore(&mut self, state: State, t: usize) {
+        self.quad.state = state;
+        self.t = t;
+        self.over = false;
+    }
+
     /// The current observation.
     pub fn obs(&self) -> Obs {
         observe_state(&self.quad.state, self.cfg.start_height)

@@ -361,6 +361,10 @@ impl<T: Float> ActorCritic<T> {
     pub fn mean_y(&self) -> f64 {
         self.mean_y
     }
+    /// The behaviour-cloning part of the last actor loss (0 without the term).
+    pub fn bc_loss(&self) -> f64 {
+        self.bc_loss
+    }
     /// The TD targets of the last [`ActorCritic::update`].
     pub fn last_targets(&self) -> &[T] {
         &self.ws.y

@@ -1,0 +1,225 @@
+//! What the training loop asks of a learner ([`Learner`]), and the parts the three learners
+//! share ([`Shared`]): the actor-critic with its optimisers, the exploration noise, the
+//! minibatch, and the deterministic actor for acting one step at a time.
+//!
+//! Touches [`crate::nn`], [`crate::rl::ac`], [`crate::rl::noise`], [`crate::rl::replay`].
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Algo, Config};
+use crate::error::Result;
+use crate::nn::{
+    Activation, AdamConfig, Critic, CriticSpec, Float, Mlp, MlpSpec, MlpTape, OutputInit, Real,
+    TensorSet,
+};
+use crate::pid::N_ADJUSTABLE;
+use crate::rl::ac::{ActorCritic, Minibatch, UpdateStats};
+use crate::rl::noise::Noise;
+use crate::rl::replay::Replay;
+use crate::seeding::Rng;
+use crate::task::{ACT_DIM, Action, OBS_DIM, Obs};
+
+/// What a learner decided for one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decision {
+    /// The action to execute (normalised, in [-1, 1]); this is what replay stores.
+    pub action: Action,
+    /// The watcher's blend weight (0 when no watcher acted).
+    pub lambda: f64,
+    /// The watcher's action (zeros when no watcher acted).
+    pub a_w: Action,
+    /// The watcher's integrators before the step.
+    pub integ: [f64; 3],
+    /// The watcher's gain multipliers, when it acted.
+    pub multipliers: Option<[f64; N_ADJUSTABLE]>,
+}
+
+impl Decision {
+    /// A decision of the actor alone.
+    pub fn actor(action: Action) -> Decision {
+        Decision {
+            action,
+            lambda: 0.0,
+            a_w: [0.0; ACT_DIM],
+            integ: [0.0; 3],
+            multipliers: None,
+        }
+    }
+}
+
+/// What one learning step reports.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LearnStats {
+    /// The actor-critic update.
+    pub update: UpdateStats,
+    /// Mean Q(s, a_W) before a watcher fine-tuning step, if one ran.
+    pub watcher_q: Option<f64>,
+}
+
+/// Episode-scoped state a learner carries between steps (saved in checkpoints).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeState {
+    /// The exploration noise's current value.
+    pub noise: Action,
+    /// The watcher's integrators (WAC).
+    pub integ: [f64; 3],
+    /// The watcher has been withdrawn early (WAC, performance trigger).
+    pub withdrawn: bool,
+}
+
+/// A learner of the hover task: QAC, DDPG or WAC.
+pub trait Learner: Send {
+    /// Which algorithm this is.
+    fn algo(&self) -> Algo;
+    /// Reset per-episode state (noise, watcher integrators) at an episode start.
+    fn begin_episode(&mut self);
+    /// The action for `obs` at step `t` of the episode and global step `k`.
+    fn act(&mut self, obs: &Obs, t: usize, k: u64, rng: &mut Rng) -> Decision;
+    /// One learning step from `replay` at global step `k`.
+    fn learn(&mut self, replay: &Replay<Real>, k: u64, rng: &mut Rng) -> LearnStats;
+    /// The shared parts (actor, critic, noise, ...).
+    fn shared(&self) -> &Shared;
+    /// The shared parts, mutably.
+    fn shared_mut(&mut self) -> &mut Shared;
+    /// The watcher's blend weight at the start of an episode at global step `k` (0 without).
+    fn lambda_at(&self, _k: u64) -> f64 {
+        0.0
+    }
+    /// Withdraw the watcher now (WAC's performance trigger); others ignore it.
+    fn withdraw(&mut self) {}
+    /// Write every network and optimiser into `set`.
+    fn save_to(&self, set: &mut TensorSet) -> Result<()> {
+        self.shared().ac.save_to(set)
+    }
+    /// Restore what [`Learner::save_to`] wrote.
+    fn load_from(&mut self, set: &TensorSet) -> Result<()> {
+        self.shared_mut().ac.load_from(set)
+    }
+    /// Episode-scoped state for a checkpoint.
+    fn episode_state(&self) -> EpisodeState {
+        EpisodeState {
+            noise: self.shared().noise.state,
+            ..EpisodeState::default()
+        }
+    }
+    /// Restore episode-scoped state from a checkpoint.
+    fn set_episode_state(&mut self, s: &EpisodeState) {
+        self.shared_mut().noise.state = s.noise;
+    }
+}
+
+/// The actor's architecture for a configuration.
+pub fn actor_spec(config: &Config) -> MlpSpec {
+    MlpSpec::stack(
+        OBS_DIM,
+        &config.network.actor_hidden,
+        ACT_DIM,
+        config.network.activation.into(),
+        Activation::Tanh,
+    )
+}
+
+/// The critic's architecture for a configuration.
+pub fn critic_spec(config: &Config) -> CriticSpec {
+    CriticSpec {
+        obs_dim: OBS_DIM,
+        act_dim: ACT_DIM,
+        state_width: config.network.critic_state,
+        action_width: config.network.critic_action,
+        joint_width: config.network.critic_joint,
+        activation: config.network.activation.into(),
+    }
+}
+
+/// The parts every learner has.
+#[derive(Clone, Debug)]
+pub struct Shared {
+    /// Actor, critic, optional targets and their optimisers.
+    pub ac: ActorCritic<Real>,
+    /// Exploration noise.
+    pub noise: Noise,
+    /// The minibatch sampled at each learning step.
+    pub batch: Minibatch<Real>,
+    /// Replay indices of the minibatch.
+    pub idx: Vec<usize>,
+    /// Discount.
+    pub gamma: f64,
+    /// Soft-update rate.
+    pub tau: f64,
+    /// Fold the time limit into the terminal mask.
+    pub timeout_is_terminal: bool,
+    /// TD targets of the minibatch.
+    pub y: Vec<Real>,
+    one: DMatrix<Real>,
+    tape: MlpTape<Real>,
+}
+
+impl Shared {
+    /// Build the networks from `rng` (method.md initialisation: U(+-1/sqrt(fan_in)), output
+    /// layers U(+-3e-3)); `targets` adds hard-copied target networks.
+    pub fn new(config: &Config, targets: bool, rng: &mut Rng) -> Result<Shared> {
+        let t = &config.train;
+        let actor = Mlp::init(actor_spec(config), OutputInit::Uniform(3e-3), rng);
+        let critic = Critic::init(critic_spec(config), OutputInit::Uniform(3e-3), rng)?;
+        let tape = actor.tape(1);
+        let ac = ActorCritic::new(
+            actor,
+            critic,
+            targets,
+            AdamConfig::with_lr(t.actor_lr),
+            AdamConfig::with_lr(t.critic_lr),
+            t.batch_size,
+        );
+        Ok(Shared {
+            ac,
+            noise: Noise::new(&config.noise),
+            batch: Minibatch::new(OBS_DIM, ACT_DIM, t.batch_size),
+            idx: Vec::with_capacity(t.batch_size),
+            gamma: t.gamma,
+            tau: t.tau,
+            timeout_is_terminal: t.timeout_is_terminal,
+            y: vec![0.0; t.batch_size],
+            one: DMatrix::zeros(OBS_DIM, 1),
+            tape,
+        })
+    }
+
+    /// The deterministic actor's action mu(s).
+    pub fn actor_action(&mut self, obs: &Obs) -> Action {
+        for (d, &x) in self.one.as_mut_slice().iter_mut().zip(obs) {
+            *d = Real::of_f64(x);
+        }
+        let y = self.ac.actor.forward(&self.one, &mut self.tape);
+        std::array::from_fn(|i| y[(i, 0)].as_f64())
+    }
+
+    /// The behaviour action clip(mu(s) + n, -1, 1), with the noise at global step `k`.
+    pub fn behaviour(&mut self, obs: &Obs, k: u64, rng: &mut Rng) -> Action {
+        let mu = self.actor_action(obs);
+        let n = self.noise.sample(k, rng);
+        std::array::from_fn(|i| (mu[i] + n[i]).clamp(-1.0, 1.0))
+    }
+
+    /// The statistics of the update just made, given its two losses.
+    pub fn stats(&self, critic_loss: f64, actor_loss: f64) -> UpdateStats {
+        UpdateStats {
+            mean_y: self.ac.mean_y(),
+            mean_q: self.ac.mean_q(),
+            critic_loss,
+            mean_q_pi: self.ac.mean_q_pi(),
+            actor_loss,
+            bc_loss: self.ac.bc_loss(),
+        }
+    }
+
+    /// Sample a minibatch from `replay` into `self.batch` (indices in `self.idx`).
+    pub fn sample(&mut self, replay: &Replay<Real>, rng: &mut Rng) {
+        replay.sample(
+            rng,
+            &mut self.batch,
+            &mut self.idx,
+            self.timeout_is_terminal,
+        );
+    }
+}
