@@ -65,7 +65,7 @@ fn eval_errors_are_one_line_with_the_right_exit_code() {
     let cases: [(&[&str], &str, i32); 4] = [
         (
             &["eval", "--pid", "runs/x"],
-            "loading trained models is not wired yet",
+            "runs/x: not a checkpoint",
             1,
         ),
         (&["eval"], "give MODEL paths or --pid", 2),
