@@ -63,11 +63,7 @@ fn eval_flies_the_pid_and_writes_the_report() {
 #[test]
 fn eval_errors_are_one_line_with_the_right_exit_code() {
     let cases: [(&[&str], &str, i32); 4] = [
-        (
-            &["eval", "--pid", "runs/x"],
-            "runs/x: not a checkpoint",
-            1,
-        ),
+        (&["eval", "--pid", "runs/x"], "runs/x: not a checkpoint", 1),
         (&["eval"], "give MODEL paths or --pid", 2),
         (&["eval", "--pid", "--steps", "100"], "--steps 100", 2),
         (
