@@ -270,7 +270,7 @@ fn wac_bin() -> PathBuf {
 fn ctrl_c_saves_a_checkpoint_and_resume_continues() {
     let dir = tempfile::tempdir().unwrap();
     let run_dir = dir.path().join("run");
-    let mut child = Command::new(wac_bin())
+    let child = Command::new(wac_bin())
         .args([
             "train",
             "--algo",
