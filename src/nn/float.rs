@@ -70,7 +70,7 @@ pub trait Float:
 /// tanh(|x|) = -e / (2 + e) with e = expm1(-2|x|), computed as 2^k p(r) + (2^k - 1) so that no
 /// cancellation occurs; the f32 and f64 versions differ only in constants and degree.
 macro_rules! fast_tanh_body {
-    ($x:expr, $t:ty, $bits:ty, $sbits:ty, $mant:expr, $bias:expr, $clamp:expr,
+    ($x:expr, $t:ty, $mant:expr, $bias:expr, $clamp:expr,
      $shifter:expr, $ln2_hi:expr, $ln2_lo:expr, $coeffs:expr) => {{
         let x: $t = $x;
         let ax = x.abs();
@@ -78,7 +78,11 @@ macro_rules! fast_tanh_body {
         let ax = if ax < $clamp { ax } else { $clamp };
         let y = -2.0 * ax;
         // k = round(y / ln 2) by the shifter trick (vectorisable, unlike `round`).
-        let kf = (y * std::f64::consts::LOG2_E as $t + $shifter) - $shifter;
+        let shifted = y * std::f64::consts::LOG2_E as $t + $shifter;
+        let kf = shifted - $shifter;
+        // k itself sits in the low mantissa bits of `shifted`: no float-to-int conversion
+        // (which would not vectorise).
+        let k_bits = shifted.to_bits().wrapping_sub(($shifter as $t).to_bits());
         let r = (y - kf * $ln2_hi) - kf * $ln2_lo;
         // expm1(r) = r (1 + r/2 + r^2/6 + ...), |r| <= ln2 / 2; Horner from the top term.
         let coeffs: &[$t] = &$coeffs;
@@ -87,7 +91,7 @@ macro_rules! fast_tanh_body {
             p = p * r + c;
         }
         let p = p * r;
-        let two_k = <$t>::from_bits((((kf as $sbits) + $bias) as $bits) << $mant);
+        let two_k = <$t>::from_bits(k_bits.wrapping_add($bias) << $mant);
         let e = two_k * p + (two_k - 1.0);
         let t = (-e / (2.0 + e)).copysign(x);
         if x.is_nan() { x } else { t }
@@ -132,8 +136,6 @@ fn tanh_f32(x: f32) -> f32 {
     fast_tanh_body!(
         x,
         f32,
-        u32,
-        i32,
         23,
         127,
         9.0f32,
@@ -150,8 +152,6 @@ fn tanh_f64(x: f64) -> f64 {
     fast_tanh_body!(
         x,
         f64,
-        u64,
-        i64,
         52,
         1023,
         20.0f64,
@@ -183,9 +183,34 @@ fn tanh_loop_f32_avx2(xs: &mut [f32]) {
 }
 
 #[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn tanh_loop_f32_avx512(xs: &mut [f32]) {
+    tanh_loop_f32(xs)
+}
+
+#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn tanh_loop_f64_avx2(xs: &mut [f64]) {
     tanh_loop_f64(xs)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn tanh_loop_f64_avx512(xs: &mut [f64]) {
+    tanh_loop_f64(xs)
+}
+
+/// True when the running CPU has AVX-512F (checked once, then cached by std).
+#[inline]
+pub(crate) fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// True when the running CPU has AVX2 (checked once, then cached by std).
@@ -231,10 +256,17 @@ impl Float for f32 {
     }
     fn tanh_in_place(xs: &mut [Self]) {
         #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: the CPU supports AVX2 (checked above).
-            unsafe { tanh_loop_f32_avx2(xs) };
-            return;
+        {
+            if has_avx512() {
+                // SAFETY: the CPU supports AVX-512F (checked above).
+                unsafe { tanh_loop_f32_avx512(xs) };
+                return;
+            }
+            if has_avx2() {
+                // SAFETY: the CPU supports AVX2 (checked above).
+                unsafe { tanh_loop_f32_avx2(xs) };
+                return;
+            }
         }
         tanh_loop_f32(xs)
     }
@@ -291,10 +323,17 @@ impl Float for f64 {
     }
     fn tanh_in_place(xs: &mut [Self]) {
         #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: the CPU supports AVX2 (checked above).
-            unsafe { tanh_loop_f64_avx2(xs) };
-            return;
+        {
+            if has_avx512() {
+                // SAFETY: the CPU supports AVX-512F (checked above).
+                unsafe { tanh_loop_f64_avx512(xs) };
+                return;
+            }
+            if has_avx2() {
+                // SAFETY: the CPU supports AVX2 (checked above).
+                unsafe { tanh_loop_f64_avx2(xs) };
+                return;
+            }
         }
         tanh_loop_f64(xs)
     }

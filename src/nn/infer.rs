@@ -119,10 +119,10 @@ fn run<T: Float>(layers: &[Layer], p: &[T], a: &mut [T], b: &mut [T]) {
         let y = &mut dst[..l.out];
         y.copy_from_slice(&p[l.b..l.b + l.out]);
         let w = &p[l.w..l.w + l.inp * l.out];
-        for (k, xk) in src[..l.inp].iter().enumerate() {
-            let col = &w[k * l.out..(k + 1) * l.out];
+        for (k, col) in w.chunks_exact(l.out).enumerate() {
+            let xk = src[k];
             for (yo, wo) in y.iter_mut().zip(col) {
-                *yo += *xk * *wo;
+                *yo += xk * *wo;
             }
         }
         match l.act {
