@@ -223,6 +223,15 @@ impl<T: Float> ActorCritic<T> {
 
     /// One Adam step of the critic on mean (Q(s, a) - y)^2; returns that loss (before the step).
     pub fn critic_step(&mut self, batch: &Minibatch<T>, y: &[T]) -> f64 {
+        let loss = self.critic_loss_grad(batch, y).0;
+        self.critic_opt
+            .step(self.critic.params_mut(), &self.ws.cgrad);
+        loss
+    }
+
+    /// The critic loss mean (Q(s, a) - y)^2 and its gradient (critic parameter layout), without
+    /// a step.
+    pub fn critic_loss_grad(&mut self, batch: &Minibatch<T>, y: &[T]) -> (f64, &[T]) {
         let n = batch.len();
         assert_eq!(y.len(), n, "critic_step: y has the wrong length");
         self.ws.ensure(n);
@@ -247,14 +256,20 @@ impl<T: Float> ActorCritic<T> {
             None,
             None,
         );
-        self.critic_opt
-            .step(self.critic.params_mut(), &self.ws.cgrad);
-        loss / n as f64
+        (loss / n as f64, &self.ws.cgrad)
     }
 
     /// One Adam step of the actor on -mean Q(s, mu(s)) through the current critic (call after
     /// [`ActorCritic::critic_step`]), plus `bc` if given; returns the loss (before the step).
     pub fn actor_step(&mut self, batch: &Minibatch<T>, bc: Option<BcTerm>) -> f64 {
+        let loss = self.actor_loss_grad(batch, bc).0;
+        self.actor_opt.step(self.actor.params_mut(), &self.ws.agrad);
+        loss
+    }
+
+    /// The actor loss (with `bc` if given) through the current critic and its gradient (actor
+    /// parameter layout), without a step.
+    pub fn actor_loss_grad(&mut self, batch: &Minibatch<T>, bc: Option<BcTerm>) -> (f64, &[T]) {
         let n = batch.len();
         self.ws.ensure(n);
         let inv_n = 1.0 / n as f64;
@@ -304,8 +319,7 @@ impl<T: Float> ActorCritic<T> {
             &mut self.ws.agrad,
             None,
         );
-        self.actor_opt.step(self.actor.params_mut(), &self.ws.agrad);
-        loss
+        (loss, &self.ws.agrad)
     }
 
     /// Soft update of both targets towards the online networks (no-op without targets).
