@@ -7,9 +7,11 @@
 //!
 //! The `tanh` here is not the C library's: that one costs about 20 ns a call and cannot be
 //! vectorised, which would make it the largest cost of a training update. This one is
-//! branch-free (so the compiler vectorises the loops over it), accurate to a few units in the
-//! last place (about 2e-16 relative in f64, 3e-7 in f32; tested against `f64::tanh`), and
-//! propagates NaN. Touches nothing else.
+//! branch-free (so the compiler vectorises the loops over it), accurate to a couple of units in
+//! the last place (worst relative error found 4.5e-16 in f64, 1.7e-7 in f32, against
+//! `f64::tanh`), and propagates NaN. The slice loops are compiled three times (baseline,
+//! AVX2, AVX-512F) and picked at run time, so the binary stays portable; no FMA is used, so
+//! all three give the same bits. Touches nothing else.
 
 use std::fmt::Debug;
 

@@ -422,20 +422,22 @@ impl<T: Float> ActorCritic<T> {
     }
 
     /// Restore everything [`ActorCritic::save_to`] wrote, checking every architecture. On
-    /// error the learner may be partly restored; reload or rebuild it.
+    /// error nothing changes.
     pub fn load_from(&mut self, set: &TensorSet) -> Result<()> {
-        self.actor.load_into(set, "actor")?;
-        self.critic.load_into(set, "critic")?;
-        if let Some(t) = &mut self.actor_target {
+        let mut next = self.clone();
+        next.actor.load_into(set, "actor")?;
+        next.critic.load_into(set, "critic")?;
+        if let Some(t) = &mut next.actor_target {
             t.load_into(set, "actor_target")?;
         }
-        if let Some(t) = &mut self.critic_target {
+        if let Some(t) = &mut next.critic_target {
             t.load_into(set, "critic_target")?;
         }
-        self.actor_opt
-            .load_from(set, "actor_adam", &self.actor.tensors())?;
-        self.critic_opt
-            .load_from(set, "critic_adam", &self.critic.tensors())
+        let (at, ct) = (next.actor.tensors(), next.critic.tensors());
+        next.actor_opt.load_from(set, "actor_adam", &at)?;
+        next.critic_opt.load_from(set, "critic_adam", &ct)?;
+        *self = next;
+        Ok(())
     }
 }
 
@@ -485,5 +487,98 @@ impl<T: Float> MlpLearner<T> {
         self.net
             .backward(x, &mut self.tape, dy, &mut self.grad, None);
         self.opt.step(self.net.params_mut(), &self.grad);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::{CriticSpec, MlpSpec, OutputInit};
+    use crate::seeding;
+
+    fn learner(targets: bool) -> ActorCritic<f64> {
+        let mut rng = seeding::stream(4, "ac");
+        let a = Mlp::init(MlpSpec::actor(16, 4), OutputInit::Uniform(3e-3), &mut rng);
+        let c =
+            Critic::init(CriticSpec::method(16, 4), OutputInit::FanIn, &mut rng).expect("valid");
+        ActorCritic::new(
+            a,
+            c,
+            targets,
+            AdamConfig::with_lr(2e-4),
+            AdamConfig::with_lr(1e-3),
+            4,
+        )
+    }
+
+    fn batch(n: usize) -> Minibatch<f64> {
+        let mut b = Minibatch::new(16, 4, n);
+        for (i, v) in
+            b.s.iter_mut()
+                .chain(b.s2.iter_mut())
+                .chain(b.a.iter_mut())
+                .enumerate()
+        {
+            *v = (i as f64 * 0.3).sin();
+        }
+        b.r.fill(0.5);
+        b
+    }
+
+    #[test]
+    fn terminated_samples_do_not_bootstrap() {
+        let mut ac = learner(true);
+        let mut b = batch(4);
+        b.terminated[1] = 1.0;
+        let mut y = vec![0.0; 4];
+        ac.td_target(&b, 0.99, true, &mut y);
+        assert_eq!(y[1], 0.5);
+        assert!(y.iter().enumerate().all(|(i, v)| i == 1 || *v != 0.5));
+    }
+
+    #[test]
+    fn qac_uses_the_online_networks_and_has_no_soft_update() {
+        let mut ac = learner(false);
+        assert!(!ac.has_targets());
+        let b = batch(4);
+        let mut y = vec![0.0; 4];
+        ac.td_target(&b, 0.9, false, &mut y);
+        let mut t = ac.actor.tape(4);
+        let a2 = ac.actor.forward(&b.s2, &mut t).clone();
+        let mut ct = ac.critic.tape(4);
+        let q2 = ac.critic.forward(&b.s2, &a2, &mut ct).clone();
+        for i in 0..4 {
+            assert!((y[i] - (0.5 + 0.9 * q2[i])).abs() < 1e-15);
+        }
+        let before = ac.actor.clone();
+        let stats = ac.update(&b, 0.9, 0.01, None);
+        assert!(stats.critic_loss.is_finite() && stats.actor_loss.is_finite());
+        assert_ne!(ac.actor, before);
+        assert_eq!(ac.critic_opt.steps(), 1);
+    }
+
+    #[test]
+    fn targets_start_as_copies_and_follow_softly() {
+        let mut ac = learner(true);
+        assert_eq!(ac.actor_target.as_ref(), Some(&ac.actor));
+        ac.update(&batch(4), 0.99, 0.5, None);
+        let (t, o) = (ac.actor_target.as_ref().expect("target"), &ac.actor);
+        assert_ne!(t, o);
+        // Another batch size resizes the workspaces and still works.
+        let stats = ac.update(&batch(7), 0.99, 0.5, None);
+        assert!(stats.actor_loss.is_finite());
+        assert_eq!(ac.last_targets().len(), 7);
+    }
+
+    #[test]
+    fn failed_load_changes_nothing() {
+        let mut ac = learner(true);
+        let mut set = TensorSet::new();
+        let mut other = learner(false);
+        other.update(&batch(4), 0.99, 0.01, None);
+        other.save_to(&mut set).expect("save");
+        let before = ac.actor.clone();
+        assert!(ac.load_from(&set).is_err(), "the file has no targets");
+        assert_eq!(ac.actor, before);
     }
 }
