@@ -13,7 +13,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::nn::float::Float;
-use crate::nn::kernels::{DenseSlot, Mat, MatMut, dense_backward, dense_forward, soft_update};
+use crate::nn::kernels::{
+    DenseSlot, Mat, MatMut, act_derivative, activate, dense_backward, dense_forward, soft_update,
+};
 use crate::nn::mlp::fill_uniform;
 use crate::nn::store::{TensorSet, TensorSlot};
 use crate::nn::{Activation, OutputInit};
@@ -230,21 +232,24 @@ impl<T: Float> Critic<T> {
         let sw = self.spec.state_width;
         let p = &self.params;
         {
+            // The branches write [hs; ha] without activation; it is applied to the whole
+            // stacked buffer at once below (one vector loop instead of one per column).
             let h = tape.h.as_mut_slice();
             dense_forward(
                 p,
                 self.state,
-                act,
+                Activation::Identity,
                 Mat::col_major(s.as_slice(), s.nrows(), n),
                 MatMut::new(h, sw, n, 1, hw),
             );
             dense_forward(
                 p,
                 self.action,
-                act,
+                Activation::Identity,
                 Mat::col_major(a.as_slice(), a.nrows(), n),
                 MatMut::new(&mut h[sw..], self.spec.action_width, n, 1, hw),
             );
+            activate(h, act);
         }
         dense_forward(
             p,
@@ -321,6 +326,9 @@ impl<T: Float> Critic<T> {
         );
         let h = tape.h.as_slice();
         let dh = tape.dh.as_mut_slice();
+        // Both branches' activation derivatives in one loop over the stacked buffer; the branch
+        // passes below then see their pre-activation gradients (Identity).
+        act_derivative(dh, h, act);
         if let Some(d) = ds.as_deref() {
             assert!(
                 d.nrows() == self.spec.obs_dim && d.ncols() == n,
@@ -338,7 +346,7 @@ impl<T: Float> Critic<T> {
             dense_backward(
                 p,
                 self.state,
-                act,
+                Activation::Identity,
                 Mat::col_major(s.as_slice(), self.spec.obs_dim, n),
                 Mat::new(h, sw, n, 1, hw),
                 MatMut::new(&mut dh[..], sw, n, 1, hw),
@@ -350,7 +358,7 @@ impl<T: Float> Critic<T> {
             dense_backward(
                 p,
                 self.action,
-                act,
+                Activation::Identity,
                 Mat::col_major(a.as_slice(), self.spec.act_dim, n),
                 Mat::new(&h[sw..], aw, n, 1, hw),
                 MatMut::new(&mut dh[sw..], aw, n, 1, hw),

@@ -210,23 +210,36 @@ pub(crate) fn dense_forward<T: Float>(
 ) {
     gemm(T::one(), s.weight(p), x, T::zero(), y.rb());
     let b = s.bias(p);
+    let contiguous = y.rs == 1 && y.cs == y.rows;
     for j in 0..y.cols {
         let col = y.col_mut(j);
         for (z, bi) in col.iter_mut().zip(b) {
             *z += *bi;
         }
-        match act {
-            Activation::Tanh => T::tanh_in_place(col),
-            Activation::Relu => {
-                for z in col.iter_mut() {
-                    // `max` would turn NaN into 0; keep it visible.
-                    if *z < T::zero() {
-                        *z = T::zero();
-                    }
+        if !contiguous {
+            activate(col, act);
+        }
+    }
+    if contiguous {
+        // One call over the whole batch: the vector loop runs without per-column overhead.
+        let len = y.rows * y.cols;
+        activate(&mut y.data[..len], act);
+    }
+}
+
+/// `x <- act(x)` element-wise.
+pub(crate) fn activate<T: Float>(xs: &mut [T], act: Activation) {
+    match act {
+        Activation::Tanh => T::tanh_in_place(xs),
+        Activation::Relu => {
+            for z in xs.iter_mut() {
+                // `max` would turn NaN into 0; keep it visible.
+                if *z < T::zero() {
+                    *z = T::zero();
                 }
             }
-            Activation::Identity => {}
         }
+        Activation::Identity => {}
     }
 }
 
@@ -247,23 +260,13 @@ pub(crate) fn dense_backward<T: Float>(
     dx: Option<MatMut<'_, T>>,
 ) {
     let n = dy.cols;
-    for j in 0..n {
-        let yj = y.col(j);
-        let g = dy.col_mut(j);
-        match act {
-            Activation::Tanh => {
-                for (gi, yi) in g.iter_mut().zip(yj) {
-                    *gi *= T::one() - *yi * *yi;
-                }
-            }
-            Activation::Relu => {
-                for (gi, yi) in g.iter_mut().zip(yj) {
-                    if *yi <= T::zero() {
-                        *gi = T::zero();
-                    }
-                }
-            }
-            Activation::Identity => {}
+    if dy.rs == 1 && dy.cs == dy.rows && y.rs == 1 && y.cs == y.rows {
+        // Both contiguous: one loop over the whole batch.
+        let len = dy.rows * n;
+        act_derivative(&mut dy.data[..len], &y.data[..len], act);
+    } else {
+        for j in 0..n {
+            act_derivative(dy.col_mut(j), y.col(j), act);
         }
     }
     if let Some(grad) = grad {
@@ -284,6 +287,26 @@ pub(crate) fn dense_backward<T: Float>(
     }
     if let Some(dx) = dx {
         gemm(T::one(), s.weight(p).t(), dy.as_mat(), T::zero(), dx);
+    }
+}
+
+/// `g <- g * act'(z)`, the derivative written in terms of the output `y = act(z)`.
+#[inline]
+pub(crate) fn act_derivative<T: Float>(g: &mut [T], y: &[T], act: Activation) {
+    match act {
+        Activation::Tanh => {
+            for (gi, yi) in g.iter_mut().zip(y) {
+                *gi *= T::one() - *yi * *yi;
+            }
+        }
+        Activation::Relu => {
+            for (gi, yi) in g.iter_mut().zip(y) {
+                if *yi <= T::zero() {
+                    *gi = T::zero();
+                }
+            }
+        }
+        Activation::Identity => {}
     }
 }
 
