@@ -165,6 +165,10 @@ proptest! {
         critic.forward(&s, &a, &mut tape);
         critic.backward(&s, &a, &mut tape, &c, None, None, Some(&mut da_only));
         prop_assert_eq!(da_only, da);
+        let mut ds_only = DMatrix::zeros(spec.obs_dim, n);
+        critic.forward(&s, &a, &mut tape);
+        critic.backward(&s, &a, &mut tape, &c, None, Some(&mut ds_only), None);
+        prop_assert_eq!(ds_only, ds);
     }
 }
 

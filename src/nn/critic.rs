@@ -14,7 +14,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::nn::float::Float;
 use crate::nn::kernels::{
-    DenseSlot, Mat, MatMut, act_derivative, activate, dense_backward, dense_forward, soft_update,
+    DenseSlot, Mat, MatMut, act_derivative, activate, dense_backward, dense_forward, gemm,
+    soft_update,
 };
 use crate::nn::mlp::fill_uniform;
 use crate::nn::store::{TensorSet, TensorSlot};
@@ -314,6 +315,9 @@ impl<T: Float> Critic<T> {
             grad.as_deref_mut(),
             Some(MatMut::col_major(tape.dj.as_mut_slice(), jw, n)),
         );
+        // With no parameter gradient wanted, only the branches whose input gradient is asked
+        // for need their part of dL/d[hs; ha] (the actor step wants da alone: half the GEMM).
+        let whole = grad.is_some() || (ds.is_some() && da.is_some());
         dense_backward(
             p,
             self.joint,
@@ -322,10 +326,23 @@ impl<T: Float> Critic<T> {
             Mat::col_major(tape.j.as_slice(), jw, n),
             MatMut::col_major(tape.dj.as_mut_slice(), jw, n),
             grad.as_deref_mut(),
-            Some(MatMut::col_major(tape.dh.as_mut_slice(), hw, n)),
+            whole.then(|| MatMut::col_major(tape.dh.as_mut_slice(), hw, n)),
         );
         let h = tape.h.as_slice();
         let dh = tape.dh.as_mut_slice();
+        if !whole {
+            // Rows `lo..lo + w` of Wj^T dzj: columns `lo..` of the row-major Wj.
+            let (lo, w) = if da.is_some() { (sw, aw) } else { (0, sw) };
+            let wj = Mat::new(&p[self.joint.w + lo..self.joint.b], jw, w, hw, 1);
+            let dj = Mat::col_major(tape.dj.as_slice(), jw, n);
+            gemm(
+                T::one(),
+                wj.t(),
+                dj,
+                T::zero(),
+                MatMut::new(&mut dh[lo..], w, n, 1, hw),
+            );
+        }
         // Both branches' activation derivatives in one loop over the stacked buffer; the branch
         // passes below then see their pre-activation gradients (Identity).
         act_derivative(dh, h, act);
