@@ -13,7 +13,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::nn::float::Float;
-use crate::nn::kernels::{DenseSlot, Mat, MatMut, dense_backward, dense_forward, soft_update};
+use crate::nn::kernels::{
+    DenseSlot, Mat, MatMut, act_derivative, activate, dense_backward, dense_forward, gemm,
+    soft_update,
+};
 use crate::nn::mlp::fill_uniform;
 use crate::nn::store::{TensorSet, TensorSlot};
 use crate::nn::{Activation, OutputInit};
@@ -230,21 +233,24 @@ impl<T: Float> Critic<T> {
         let sw = self.spec.state_width;
         let p = &self.params;
         {
+            // The branches write [hs; ha] without activation; it is applied to the whole
+            // stacked buffer at once below (one vector loop instead of one per column).
             let h = tape.h.as_mut_slice();
             dense_forward(
                 p,
                 self.state,
-                act,
+                Activation::Identity,
                 Mat::col_major(s.as_slice(), s.nrows(), n),
                 MatMut::new(h, sw, n, 1, hw),
             );
             dense_forward(
                 p,
                 self.action,
-                act,
+                Activation::Identity,
                 Mat::col_major(a.as_slice(), a.nrows(), n),
                 MatMut::new(&mut h[sw..], self.spec.action_width, n, 1, hw),
             );
+            activate(h, act);
         }
         dense_forward(
             p,
@@ -309,6 +315,9 @@ impl<T: Float> Critic<T> {
             grad.as_deref_mut(),
             Some(MatMut::col_major(tape.dj.as_mut_slice(), jw, n)),
         );
+        // With no parameter gradient wanted, only the branches whose input gradient is asked
+        // for need their part of dL/d[hs; ha] (the actor step wants da alone: half the GEMM).
+        let whole = grad.is_some() || (ds.is_some() && da.is_some());
         dense_backward(
             p,
             self.joint,
@@ -317,10 +326,26 @@ impl<T: Float> Critic<T> {
             Mat::col_major(tape.j.as_slice(), jw, n),
             MatMut::col_major(tape.dj.as_mut_slice(), jw, n),
             grad.as_deref_mut(),
-            Some(MatMut::col_major(tape.dh.as_mut_slice(), hw, n)),
+            whole.then(|| MatMut::col_major(tape.dh.as_mut_slice(), hw, n)),
         );
         let h = tape.h.as_slice();
         let dh = tape.dh.as_mut_slice();
+        if !whole {
+            // Rows `lo..lo + w` of Wj^T dzj: columns `lo..` of the row-major Wj.
+            let (lo, w) = if da.is_some() { (sw, aw) } else { (0, sw) };
+            let wj = Mat::new(&p[self.joint.w + lo..self.joint.b], jw, w, hw, 1);
+            let dj = Mat::col_major(tape.dj.as_slice(), jw, n);
+            gemm(
+                T::one(),
+                wj.t(),
+                dj,
+                T::zero(),
+                MatMut::new(&mut dh[lo..], w, n, 1, hw),
+            );
+        }
+        // Both branches' activation derivatives in one loop over the stacked buffer; the branch
+        // passes below then see their pre-activation gradients (Identity).
+        act_derivative(dh, h, act);
         if let Some(d) = ds.as_deref() {
             assert!(
                 d.nrows() == self.spec.obs_dim && d.ncols() == n,
@@ -338,7 +363,7 @@ impl<T: Float> Critic<T> {
             dense_backward(
                 p,
                 self.state,
-                act,
+                Activation::Identity,
                 Mat::col_major(s.as_slice(), self.spec.obs_dim, n),
                 Mat::new(h, sw, n, 1, hw),
                 MatMut::new(&mut dh[..], sw, n, 1, hw),
@@ -350,7 +375,7 @@ impl<T: Float> Critic<T> {
             dense_backward(
                 p,
                 self.action,
-                act,
+                Activation::Identity,
                 Mat::col_major(a.as_slice(), self.spec.act_dim, n),
                 Mat::new(&h[sw..], aw, n, 1, hw),
                 MatMut::new(&mut dh[sw..], aw, n, 1, hw),
