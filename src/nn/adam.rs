@@ -4,7 +4,7 @@
 //! `p <- p - (lr / (1 - b1^k)) m / (sqrt(v) / sqrt(1 - b2^k) + eps)`. The bias corrections are
 //! computed in f64 whatever the parameter type. The moments and the step count can be saved
 //! beside the weights ([`Adam::save_to`]) so training resumes exactly. Touches
-//! [`crate::nn::kernels`] and [`crate::nn::store`].
+//! `nn::kernels` (internal) and [`crate::nn::store`].
 
 use serde::{Deserialize, Serialize};
 

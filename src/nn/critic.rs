@@ -6,7 +6,7 @@
 //! single GEMM and no concatenation is copied. [`Critic::backward`] gives the gradient of any
 //! per-sample loss with respect to every parameter and, on request, to both inputs: dQ/da is
 //! what trains the actor. Parameters are one flat vector (ws, bs, wa, ba, wj, bj, wo, bo).
-//! Touches [`crate::nn::kernels`] and [`crate::nn::store`] (files).
+//! Touches `nn::kernels` (internal) and [`crate::nn::store`] (files).
 
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};

@@ -6,7 +6,7 @@
 //! soft updates are single loops. [`Mlp::forward`] runs a batch (one sample per column) and
 //! keeps every layer's output in an [`MlpTape`]; [`Mlp::backward`] turns an upstream gradient
 //! into weight, bias and input gradients. Initialisation draws from a passed-in
-//! [`crate::seeding::Rng`]. Touches [`crate::nn::kernels`] and [`crate::nn::store`] (files).
+//! [`crate::seeding::Rng`]. Touches `nn::kernels` (internal) and [`crate::nn::store`] (files).
 
 use nalgebra::DMatrix;
 use rand::RngExt;
