@@ -138,10 +138,26 @@ impl Watcher {
         }
     }
 
-    /// One fine-tuning step of the gain net on the replay batch `ac`'s minibatch `s` with the
-    /// stored integrators of `idx`: minimise -mean Q(s, a_W). Returns mean Q(s, a_W) before the
-    /// step, or `None` without a gain net.
+    /// One fine-tuning step of the gain net on the minibatch states `s` with the stored
+    /// integrators of replay transitions `idx`: minimise -mean Q(s, a_W(s, I; K(s))). Returns
+    /// mean Q(s, a_W) before the step, or `None` without a gain net.
     pub fn finetune(
+        &mut self,
+        s: &DMatrix<Real>,
+        idx: &[usize],
+        replay: &Replay<Real>,
+        ac: &mut ActorCritic<Real>,
+    ) -> Option<f64> {
+        let q = self.finetune_gradient(s, idx, replay, ac)?;
+        let net = self.net.as_mut()?;
+        net.step(s, &self.ws_do);
+        Some(q)
+    }
+
+    /// Forward and backward of the fine-tuning objective without a step: mean Q(s, a_W), with
+    /// dL/d(gain-net output) left in the workspace and the parameter gradient of
+    /// L = -mean Q(s, a_W) returned by [`Watcher::objective_gradient`].
+    fn finetune_gradient(
         &mut self,
         s: &DMatrix<Real>,
         idx: &[usize],
@@ -196,8 +212,26 @@ impl Watcher {
                 self.ws_do[(g, j)] = Real::of_f64(acc * dk_do);
             }
         }
-        net.step(s, &self.ws_do);
         Some(mean_q)
+    }
+
+    /// The parameter gradient of the fine-tuning loss L = -mean Q(s, a_W) at the current gain
+    /// net, and mean Q (for tests and diagnostics).
+    pub fn objective_gradient(
+        &mut self,
+        s: &DMatrix<Real>,
+        idx: &[usize],
+        replay: &Replay<Real>,
+        ac: &mut ActorCritic<Real>,
+    ) -> Option<(f64, Vec<Real>)> {
+        let q = self.finetune_gradient(s, idx, replay, ac)?;
+        let net = self.net.as_mut()?;
+        Some((q, net.backward(s, &self.ws_do).to_vec()))
+    }
+
+    /// The gain net's parameters, mutably (for tests).
+    pub fn gain_net_params_mut(&mut self) -> Option<&mut [Real]> {
+        self.net.as_mut().map(|n| n.net.params_mut())
     }
 
     /// Write the gain net and its optimiser into `set` (`watcher`, `watcher_adam`).
@@ -227,6 +261,94 @@ mod tests {
     use crate::policy::{PidPolicy, Policy};
     use crate::seeding;
     use crate::task::HoverTask;
+    use rand::RngExt;
+
+    #[test]
+    fn finetune_gradient_matches_finite_differences() {
+        use crate::nn::{Critic, Mlp, OutputInit};
+        use crate::rl::ac::ActorCritic;
+        use crate::rl::learner::{actor_spec, critic_spec};
+        use crate::rl::replay::Transition;
+        let config = Config::embedded();
+        let mut rng = seeding::stream(3, "ft");
+        let mut w = Watcher::new(&config, &mut rng);
+        // Give the gain net a non-zero output layer so every multiplier moves.
+        for p in w.gain_net_params_mut().unwrap().iter_mut() {
+            *p += 0.05 * (rng.random::<f32>() - 0.5);
+        }
+        // A critic with O(1) output weights, so Q depends visibly on the action.
+        let actor = Mlp::init(actor_spec(&config), OutputInit::FanIn, &mut rng);
+        let critic = Critic::init(critic_spec(&config), OutputInit::FanIn, &mut rng).unwrap();
+        let n = 16;
+        let mut ac = ActorCritic::new(
+            actor,
+            critic,
+            false,
+            crate::nn::AdamConfig::with_lr(1e-3),
+            crate::nn::AdamConfig::with_lr(1e-3),
+            n,
+        );
+        // States near hover (no clamp active), from PID-flown steps.
+        let mut task = HoverTask::new(&config);
+        let mut pid = PidPolicy::nominal(&config);
+        let mut replay = Replay::<Real>::new(4096);
+        let mut obs = task.reset_with(
+            crate::sim::V3::new(0.2, -0.1, 0.05),
+            crate::sim::V3::zeros(),
+        );
+        let mut integ = [0.0; 3];
+        for k in 0..400 {
+            let u = pid.act(&obs);
+            let s2 = task.step(&u).unwrap().obs;
+            if k >= 300 {
+                replay.push(&Transition {
+                    s: &obs,
+                    a: &[0.0; 4],
+                    r: 0.0,
+                    s2: &s2,
+                    terminated: false,
+                    truncated: false,
+                    lambda: 0.5,
+                    a_w: &[0.0; 4],
+                    integ,
+                });
+            }
+            integ = [0.01 * (k % 7) as f64, 0.0, 0.0];
+            obs = s2;
+        }
+        let mut b = crate::rl::ac::Minibatch::<Real>::new(OBS_DIM, ACT_DIM, n);
+        let mut idx = Vec::new();
+        replay.sample(&mut seeding::stream(4, "s"), &mut b, &mut idx, false);
+        let (_, grad) = w.objective_gradient(&b.s, &idx, &replay, &mut ac).unwrap();
+        let loss = |w: &mut Watcher, ac: &mut ActorCritic<Real>| {
+            -w.objective_gradient(&b.s, &idx, &replay, ac).unwrap().0
+        };
+        let np = grad.len();
+        let mut checked = 0;
+        for p in (0..np).step_by(np / 61) {
+            let eps = 1e-2f32;
+            let x0 = w.gain_net_params_mut().unwrap()[p];
+            w.gain_net_params_mut().unwrap()[p] = x0 + eps;
+            let up = loss(&mut w, &mut ac);
+            w.gain_net_params_mut().unwrap()[p] = x0 - eps;
+            let down = loss(&mut w, &mut ac);
+            w.gain_net_params_mut().unwrap()[p] = x0;
+            let fd = (up - down) / (2.0 * f64::from(eps));
+            let g = f64::from(grad[p]);
+            let tol = 2e-2 * g.abs().max(fd.abs()) + 2e-6;
+            assert!(
+                (fd - g).abs() <= tol,
+                "param {p}: analytic {g:e}, finite difference {fd:e}"
+            );
+            if g.abs() > 1e-6 {
+                checked += 1;
+            }
+        }
+        assert!(
+            checked >= 15,
+            "only {checked} parameters had a visible gradient"
+        );
+    }
 
     #[test]
     fn watcher_at_nominal_multipliers_is_the_plain_pid() {
