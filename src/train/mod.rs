@@ -431,7 +431,7 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
         win.steps += 1;
 
         // ALGO: learn after warm-up
-        if st.global_step > learn_from && st.global_step.is_multiple_of(t.update_every) {
+        if st.global_step >= learn_from && st.global_step.is_multiple_of(t.update_every) {
             for _ in 0..t.updates_per_round {
                 let t1 = Instant::now();
                 let stats = learner.learn(&replay, st.global_step, &mut st.rng_learn);
