@@ -9,10 +9,9 @@
 use crate::config::{Algo, Config};
 use crate::error::Result;
 use crate::nn::Real;
-use crate::rl::learner::{Decision, LearnStats, Learner, Shared};
+use crate::rl::learner::{LearnStats, Learner, Shared};
 use crate::rl::replay::Replay;
 use crate::seeding::Rng;
-use crate::task::Obs;
 
 /// The DDPG learner.
 #[derive(Clone, Debug)]
@@ -34,14 +33,7 @@ impl Learner for Ddpg {
         Algo::Ddpg
     }
 
-    fn begin_episode(&mut self) {
-        self.s.noise.reset();
-    }
-
-    fn act(&mut self, obs: &Obs, _t: usize, k: u64, rng: &mut Rng) -> Decision {
-        // ALGO: behaviour = clip(mu(s) + n, -1, 1)
-        Decision::actor(self.s.behaviour(obs, k, rng))
-    }
+    // ALGO: behaviour = clip(mu(s) + n, -1, 1): the default `Learner::act`.
 
     fn learn(&mut self, replay: &Replay<Real>, _k: u64, rng: &mut Rng) -> LearnStats {
         let s = &mut self.s;

@@ -72,10 +72,15 @@ pub struct EpisodeState {
 pub trait Learner: Send {
     /// Which algorithm this is.
     fn algo(&self) -> Algo;
-    /// Reset per-episode state (noise, watcher integrators) at an episode start.
-    fn begin_episode(&mut self);
-    /// The action for `obs` at step `t` of the episode and global step `k`.
-    fn act(&mut self, obs: &Obs, t: usize, k: u64, rng: &mut Rng) -> Decision;
+    /// Reset per-episode state at an episode start: the noise (and WAC's watcher).
+    fn begin_episode(&mut self) {
+        self.shared_mut().noise.reset();
+    }
+    /// The action for `obs` at step `t` of the episode and global step `k`: by default the
+    /// behaviour of QAC and DDPG, clip(mu(s) + n, -1, 1).
+    fn act(&mut self, obs: &Obs, _t: usize, k: u64, rng: &mut Rng) -> Decision {
+        Decision::actor(self.shared_mut().behaviour(obs, k, rng))
+    }
     /// One learning step from `replay` at global step `k`.
     fn learn(&mut self, replay: &Replay<Real>, k: u64, rng: &mut Rng) -> LearnStats;
     /// The shared parts (actor, critic, noise, ...).
