@@ -238,28 +238,41 @@ fn truncate_csv(path: &Path, col: usize, step: u64) -> Result<()> {
     fsio::write_atomic_str(path, &out)
 }
 
-/// The default run folder name: `<algo>-s<seed>-<UTC time>`.
-fn default_run_dir(root: &Path, config: &Config) -> PathBuf {
+/// The current UTC time as `YYYYMMDD-HHMMSS` (for default folder names).
+pub(crate) fn utc_stamp() -> String {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
     let (days, rem) = (secs / 86_400, secs % 86_400);
     let (y, m, d) = civil_from_days(days as i64);
-    let name = format!(
-        "{}-s{}-{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
-        config.train.algo,
-        config.train.seed,
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
         rem / 3600,
         rem / 60 % 60,
         rem % 60
-    );
-    let mut dir = root.join(&name);
+    )
+}
+
+/// `root/name`, or `root/name-2`, `root/name-3`, ... if it exists.
+pub(crate) fn fresh_dir(root: &Path, name: &str) -> PathBuf {
+    let mut dir = root.join(name);
     let mut k = 2;
     while dir.exists() {
         dir = root.join(format!("{name}-{k}"));
         k += 1;
     }
     dir
+}
+
+/// The default run folder name: `<algo>-s<seed>-<UTC time>`.
+fn default_run_dir(root: &Path, config: &Config) -> PathBuf {
+    let name = format!(
+        "{}-s{}-{}",
+        config.train.algo,
+        config.train.seed,
+        utc_stamp()
+    );
+    fresh_dir(root, &name)
 }
 
 /// Days since 1970-01-01 to a civil date (Howard Hinnant's algorithm).
