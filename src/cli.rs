@@ -40,6 +40,10 @@ pub enum Command {
     Eval(EvalArgs),
     /// Training figures and a summary table of run folders (episodes.csv, evals.csv, ...).
     Report(ReportArgs),
+    /// Train every algorithm and ablation on several seeds (child processes, --jobs at a
+    /// time), evaluate every final policy on the same episodes, and write summary.md,
+    /// summary.json and figures with bootstrap confidence intervals (EXPERIMENTS.md).
+    Experiment(ExperimentArgs),
 }
 
 /// Configuration layers shared by every command.
@@ -200,6 +204,32 @@ pub struct ReportArgs {
     pub cfg: ConfigArgs,
 }
 
+/// Arguments of `wac experiment`.
+#[derive(Debug, Args)]
+pub struct ExperimentArgs {
+    /// A configuration overlay with an [experiment] section (or a preset name).
+    #[arg(value_name = "FILE.toml")]
+    pub file: Option<PathBuf>,
+    /// Runs at a time (default: experiment.jobs; 0: every core).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// The experiment folder (default: experiment.out, else experiments/<name>-<time>/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Summarise these run folders (or folders of them) made anywhere, instead of training.
+    #[arg(long, value_name = "DIR", num_args = 1.., conflicts_with = "resume")]
+    pub merge: Vec<PathBuf>,
+    /// Continue the interrupted experiment in DIR with its own experiment.toml.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["file", "set"])]
+    pub resume: Option<PathBuf>,
+    /// Override one key, e.g. `--set experiment.seeds=3` (repeatable; applied last).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// No progress lines.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
 /// Parse `X,Y,Z` into a vector.
 pub fn parse_vec3(s: &str) -> std::result::Result<V3, String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
@@ -242,7 +272,50 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode> {
         Command::Sim(a) => cmd_sim(a),
         Command::Eval(a) => cmd_eval(a),
         Command::Report(a) => cmd_report(a),
+        Command::Experiment(a) => cmd_experiment(a),
     }
+}
+
+fn cmd_experiment(a: ExperimentArgs) -> Result<ExitCode> {
+    use crate::experiment;
+    let cfg = ConfigArgs {
+        config: a.file.clone(),
+        set: a.set.clone(),
+    };
+    let stem = a.file.as_ref().and_then(|f| f.file_stem());
+    let opts = experiment::ExperimentOptions {
+        exe: std::env::current_exe().map_err(|e| Error::io("the wac binary", e))?,
+        jobs: a.jobs,
+        out: a.out.clone(),
+        default_name: stem.map_or(
+            if a.merge.is_empty() {
+                "default"
+            } else {
+                "merge"
+            }
+            .to_string(),
+            |s| s.to_string_lossy().into_owned(),
+        ),
+        root: PathBuf::from("experiments"),
+        quiet: a.quiet,
+    };
+    let outcome = match (&a.resume, a.merge.is_empty()) {
+        (Some(dir), _) => experiment::resume(dir, &opts)?,
+        (None, false) if a.file.is_none() && a.set.is_empty() => {
+            experiment::merge(None, &a.merge, &opts)?
+        }
+        (None, false) => experiment::merge(Some(&cfg.build(&[])?), &a.merge, &opts)?,
+        (None, true) => experiment::run(&cfg.build(&[])?, &opts)?,
+    };
+    println!("summary: {}", outcome.dir.join("summary.md").display());
+    if outcome.interrupted {
+        return Ok(ExitCode::from(130));
+    }
+    if outcome.failed > 0 {
+        eprintln!("wac: {} runs failed (see summary.md, Runs)", outcome.failed);
+        return Ok(ExitCode::FAILURE);
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn cmd_report(a: ReportArgs) -> Result<ExitCode> {

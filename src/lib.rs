@@ -9,7 +9,9 @@
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
 //! * learning: [`nn`] (hand-written networks, Adam, weights on disk), [`rl`] (the actor-critic
 //!   update of QAC, DDPG and WAC);
-//! * running: [`eval`] (seeded rollouts, hover metrics, disturbance scenarios, the report);
+//! * running: [`eval`] (seeded rollouts, hover metrics, disturbance scenarios, the report),
+//!   [`train`] (the training loop and its run folder), [`experiment`] (`wac experiment`: many
+//!   runs as child processes, the summary across seeds);
 //! * output: [`plot`] (SVG figures), [`mcap_log`] (Foxglove logs, optionally on a thread),
 //!   [`report`] (`wac report`: training figures and summary of run folders);
 //! * tools: [`simtool`] (`wac sim`);
@@ -20,6 +22,7 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod eval;
+pub mod experiment;
 pub mod fly;
 pub mod frames;
 pub mod fsio;
