@@ -391,39 +391,62 @@ fn execute(
             let Some((spec, again)) = queue.pop_front() else {
                 break;
             };
-            let out = logs.join(format!("{}.stdout", spec.name));
-            let err = logs.join(format!("{}.stderr", spec.name));
-            let fo = File::create(&out).map_err(|e| Error::io(&out, e))?;
-            let fe = File::create(&err).map_err(|e| Error::io(&err, e))?;
-            let child = Command::new(&opts.exe)
-                .args(train_args(dir, &spec, steps, again))
-                .stdin(Stdio::null())
-                .stdout(fo)
-                .stderr(fe)
-                .spawn()
-                .map_err(|e| Error::io(&opts.exe, e))?;
-            say(&format!(
-                "started {}{}",
-                spec.name,
-                if again { " (resumed)" } else { "" }
-            ));
-            running.push(Running {
-                spec,
-                child,
-                started: Instant::now(),
-            });
+            let spawned = (|| -> Result<Child> {
+                let out = logs.join(format!("{}.stdout", spec.name));
+                let err = logs.join(format!("{}.stderr", spec.name));
+                let fo = File::create(&out).map_err(|e| Error::io(&out, e))?;
+                let fe = File::create(&err).map_err(|e| Error::io(&err, e))?;
+                Command::new(&opts.exe)
+                    .args(train_args(dir, &spec, steps, again))
+                    .stdin(Stdio::null())
+                    .stdout(fo)
+                    .stderr(fe)
+                    .spawn()
+                    .map_err(|e| Error::io(&opts.exe, e))
+            })();
+            match spawned {
+                Ok(child) => {
+                    say(&format!(
+                        "started {}{}",
+                        spec.name,
+                        if again { " (resumed)" } else { "" }
+                    ));
+                    running.push(Running {
+                        spec,
+                        child,
+                        started: Instant::now(),
+                    });
+                }
+                Err(e) => {
+                    // Not started: reported like a failed run; the others go on.
+                    done += 1;
+                    let why = format!("could not start: {e}");
+                    say(&format!("[{done}/{total}] {} FAILED, {why}", spec.name));
+                    failures.push((spec.name.clone(), why));
+                }
+            }
         }
         let mut i = 0;
         while i < running.len() {
-            let status = running[i]
-                .child
-                .try_wait()
-                .map_err(|e| Error::Other(format!("{}: {e}", running[i].spec.name)))?;
-            let Some(status) = status else {
-                i += 1;
-                continue;
+            let status = match running[i].child.try_wait() {
+                Ok(None) => {
+                    i += 1;
+                    continue;
+                }
+                Ok(Some(status)) => Ok(status),
+                Err(e) => Err(e),
             };
             let r = running.swap_remove(i);
+            let status = match status {
+                Ok(s) => s,
+                Err(e) => {
+                    done += 1;
+                    let why = format!("lost track of the process: {e}");
+                    say(&format!("[{done}/{total}] {} FAILED, {why}", r.spec.name));
+                    failures.push((r.spec.name.clone(), why));
+                    continue;
+                }
+            };
             done += 1;
             let secs = r.started.elapsed().as_secs_f64();
             let run_dir = dir.join("runs").join(&r.spec.name);

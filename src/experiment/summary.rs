@@ -735,7 +735,9 @@ pub(crate) fn build(
             .flat
             .iter()
             .filter(|(k, v)| {
+                // The action map travels with the checkpoint; the rest is flown as configured.
                 (k.starts_with("airframe.") || k.starts_with("task."))
+                    && k.as_str() != "task.action_map"
                     && eval_flat.get(*k) != Some(v)
             })
             .map(|(k, _)| k)
