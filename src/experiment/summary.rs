@@ -66,6 +66,8 @@ pub enum RunStatus {
     Unreadable,
     /// Planned, but never started (the experiment was interrupted first).
     NotStarted,
+    /// A second complete run of the same group and seed (the first one counts).
+    Duplicate,
 }
 
 impl RunStatus {
@@ -77,6 +79,7 @@ impl RunStatus {
             RunStatus::Failed => "failed",
             RunStatus::Unreadable => "unreadable",
             RunStatus::NotStarted => "not-started",
+            RunStatus::Duplicate => "duplicate",
         }
     }
 }
@@ -684,9 +687,8 @@ pub(crate) fn build(
         let key = (r.record.group.clone(), r.record.seed);
         if r.record.status == RunStatus::Complete {
             if seen.contains(&key) {
-                r.record.status = RunStatus::Unreadable;
+                r.record.status = RunStatus::Duplicate;
                 r.record.note = format!("a second run of {} seed {}: left out", key.0, key.1);
-                warnings.push(format!("{}: {}", r.record.dir.display(), r.record.note));
             } else {
                 seen.push(key);
             }
@@ -1929,6 +1931,121 @@ pub(crate) fn write(dir: &Path, s: &ExperimentSummary, runs: &[LoadedRun]) -> Re
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A run folder by hand: 10 episodes of 2,000 steps (every other one crashes), timing rows
+    /// every 10,000 steps, no checkpoints.
+    fn fake_run(dir: &Path, algo: &str, seed: u64, planned: u64, timing: &[(u64, f64, f64)]) {
+        std::fs::create_dir_all(dir).unwrap();
+        let mut b = ConfigBuilder::new();
+        b.set(&format!("train.algo={algo}")).unwrap();
+        b.set(&format!("train.seed={seed}")).unwrap();
+        std::fs::write(
+            dir.join("config.toml"),
+            b.build().unwrap().to_toml().unwrap(),
+        )
+        .unwrap();
+        let mut ep = String::from(
+            "episode,global_step,return,length,terminated,truncated,mean_lambda,wall_seconds\n",
+        );
+        for i in 1..=10u64 {
+            let crash = u8::from(i % 2 == 1);
+            let _ = writeln!(ep, "{i},{},-5,2000,{crash},{},0,{}", 2000 * i, 1 - crash, i);
+        }
+        std::fs::write(dir.join("episodes.csv"), ep).unwrap();
+        std::fs::write(
+            dir.join("evals.csv"),
+            "global_step,return_mean,return_std,crashes,time_in_band,horizontal_drift\n\
+             10000,1,0,0,1.0,0.1\n20000,1,0,0,1.0,0.1\n",
+        )
+        .unwrap();
+        let mut t = String::from("steps,wall_seconds_per_10k,update_mean_us,update_p99_us\n");
+        for (s, w, p99) in timing {
+            let _ = writeln!(t, "{s},{w},100,{p99}");
+        }
+        std::fs::write(dir.join("timing.csv"), t).unwrap();
+        let steps = 20_000;
+        let v = serde_json::json!({
+            "algo": algo, "seed": seed, "steps": steps, "steps_planned": planned,
+            "episodes": 10, "crashes": 5, "updates": 19_000, "wall_seconds": 10.0,
+            "update_mean_us": 100.0, "decision_mean_us": 5.0,
+            "first_success": {"step": 10000, "wall_seconds": 5.0, "episodes": 5},
+            "evaluations": 2, "successful_evaluations": 2, "best": null,
+            "interrupted": steps < planned, "stopped_early": false
+        });
+        std::fs::write(dir.join("summary.json"), v.to_string()).unwrap();
+    }
+
+    #[test]
+    fn timing_rows_incomplete_runs_and_duplicates() {
+        let tmp = tempfile::tempdir().unwrap();
+        let d = tmp.path();
+        let t0 = [(10_000, 4.0, 300.0), (20_000, 6.0, 500.0)];
+        let t1 = [(10_000, 6.0, 200.0), (20_000, 8.0, 900.0)];
+        fake_run(&d.join("ddpg-s0"), "ddpg", 0, 20_000, &t0);
+        fake_run(&d.join("ddpg-s1"), "ddpg", 1, 20_000, &t1);
+        fake_run(&d.join("copy-of-ddpg-s1"), "ddpg", 1, 20_000, &t1);
+        fake_run(&d.join("wac-s0"), "wac", 0, 30_000, &t0);
+        let inputs: Vec<RunInput> = ["ddpg-s0", "ddpg-s1", "copy-of-ddpg-s1", "wac-s0"]
+            .iter()
+            .map(|n| RunInput {
+                dir: d.join(n),
+                planned: None,
+                failure: None,
+            })
+            .collect();
+        let (mut runs, first) = load_all(&inputs);
+        let config = first.unwrap();
+        let o = BuildOptions {
+            name: "t",
+            evaluate: false,
+            partial: true,
+            quiet: true,
+        };
+        let s = build(&config, &mut runs, &o).unwrap();
+        let names: Vec<&str> = s.groups.iter().map(|g| g.name.as_str()).collect();
+        assert_eq!(names, ["ddpg", "wac"]);
+        let ddpg = &s.groups[0];
+        assert_eq!(ddpg.seeds, [0, 1]);
+        // Per run: the mean of its windows (5 and 7 s), the median of its p99s (400, 550 us).
+        let t = &ddpg.training["time_per_10k_s"];
+        assert_eq!((t.mean, t.min, t.max), (6.0, 5.0, 7.0));
+        let p = &ddpg.training["update_p99_us"];
+        assert_eq!((p.min, p.max), (400.0, 550.0));
+        assert_eq!(ddpg.first_success.reached, Count { k: 2, n: 2 });
+        let wac = &s.groups[1];
+        assert!(wac.seeds.is_empty() && wac.training.is_empty());
+        assert_eq!(wac.excluded, ["wac-s0"]);
+        assert_eq!(wac.first_success.reached, Count { k: 0, n: 0 });
+        let status = |n: &str| s.runs.iter().find(|r| r.name == n).unwrap().status;
+        assert_eq!(status("wac-s0"), RunStatus::Incomplete);
+        assert_eq!(status("copy-of-ddpg-s1"), RunStatus::Duplicate);
+        assert!(
+            s.warnings
+                .iter()
+                .any(|w| w.contains("a second run of ddpg seed 1"))
+        );
+        assert!(
+            s.warnings
+                .iter()
+                .any(|w| w.contains("interrupted at step 20000 of 30000"))
+        );
+        // No evaluation: no fig. 11; the timing windows are drawn, aligned by step.
+        let figs = figures(&s, &runs);
+        let files: Vec<&str> = figs.iter().map(|f| f.0.as_str()).collect();
+        assert!(!files.contains(&"fig11_deviation.svg"), "{files:?}");
+        let f14 = &figs
+            .iter()
+            .find(|f| f.0 == "fig14_time_per_10k.svg")
+            .unwrap()
+            .2;
+        assert!(f14.contains("Wall time of each 10,000 steps"));
+        assert_eq!(crate::plot::tests::series_names(f14)[1], ["ddpg"]);
+        let md = markdown(&s, &[]);
+        assert!(
+            md.starts_with("# Experiment `t`") && md.contains("**Partial:**"),
+            "{md}"
+        );
+    }
 
     #[test]
     fn group_order_follows_the_configuration() {
