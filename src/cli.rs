@@ -207,13 +207,13 @@ pub struct ReportArgs {
 /// Arguments of `wac experiment`.
 #[derive(Debug, Args)]
 pub struct ExperimentArgs {
-    /// A configuration overlay with an [experiment] section (or a preset name).
+    /// A configuration overlay with an `[experiment]` section (or a preset name).
     #[arg(value_name = "FILE.toml")]
     pub file: Option<PathBuf>,
     /// Runs at a time (default: experiment.jobs; 0: every core).
     #[arg(long)]
     pub jobs: Option<usize>,
-    /// The experiment folder (default: experiment.out, else experiments/<name>-<time>/).
+    /// The experiment folder (default: experiment.out, else `experiments/<name>-<time>/`).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Summarise these run folders (or folders of them) made anywhere, instead of training.

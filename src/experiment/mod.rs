@@ -33,6 +33,7 @@
 //! and, through [`summary`], the evaluation and the plots.
 
 pub mod curves;
+mod render;
 pub mod stats;
 pub mod summary;
 
@@ -502,7 +503,7 @@ fn execute(
             quiet: opts.quiet,
         },
     )?;
-    summary::write(dir, &s, &runs)?;
+    render::write(dir, &s, &runs)?;
     for w in &s.warnings {
         if !opts.quiet {
             eprintln!("warning: {w}");
@@ -616,7 +617,7 @@ pub fn merge(
             quiet: opts.quiet,
         },
     )?;
-    summary::write(&dir, &s, &runs)?;
+    render::write(&dir, &s, &runs)?;
     for w in &s.warnings {
         if !opts.quiet {
             eprintln!("warning: {w}");
