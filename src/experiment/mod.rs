@@ -16,7 +16,7 @@
 //! checkpoint and stop), and a partial summary of the complete runs is written;
 //! `wac experiment --resume DIR` continues: complete runs are kept, interrupted ones resumed
 //! from their checkpoints, the rest started. Then every final policy is evaluated and the
-//! summary written ([`summary`]). `wac experiment --merge DIR...` builds the same summary from
+//! summary computed ([`summary`]) and written (`render`). `wac experiment --merge DIR...` builds the same summary from
 //! run folders made anywhere (for example one cluster job per run).
 //!
 //! The experiment folder:
