@@ -1847,7 +1847,7 @@ mod tests {
         let e = &c.experiment;
         assert_eq!(e.algos, [Algo::Qac, Algo::Ddpg, Algo::Wac]);
         assert_eq!(e.seed_values(), [0, 1, 2, 3, 4]);
-        assert!(e.pid_reference && e.steps == 0 && e.jobs == 0);
+        assert!(e.pid_reference && e.steps == 300_000 && e.jobs == 0);
         let names: Vec<&str> = e.ablation.iter().map(|a| a.name.as_str()).collect();
         assert_eq!(names[..2], ["wac-no-episode-decay", "wac-fixed-gains"]);
         // The behaviour-cloning ablation toggles the default: it adds the term while the
