@@ -169,6 +169,8 @@ pub struct Link {
     counters: Counters,
     rx_buf: [u8; RX_BUF_LEN],
     tx_buf: Buf,
+    /// Whether the socket blocks (a wait was set with [`Link::set_wait`]).
+    blocking: std::cell::Cell<bool>,
 }
 
 /// Windows reports a datagram longer than the buffer as an error (WSAEMSGSIZE).
@@ -203,6 +205,7 @@ impl Link {
             counters: Counters::default(),
             rx_buf: [0; RX_BUF_LEN],
             tx_buf: [0; MAX_DATAGRAM_LEN],
+            blocking: std::cell::Cell::new(false),
         })
     }
 
@@ -232,12 +235,64 @@ impl Link {
     pub fn set_wait(&self, wait: Option<Duration>) -> Result<()> {
         let err = |e: io::Error| Error::Link(format!("{}: cannot set the wait: {e}", self.local));
         match wait.filter(|d| !d.is_zero()) {
-            None => self.socket.set_nonblocking(true).map_err(err),
+            None => {
+                self.socket.set_nonblocking(true).map_err(err)?;
+                self.blocking.set(false);
+                Ok(())
+            }
             Some(d) => {
                 self.socket.set_nonblocking(false).map_err(err)?;
-                self.socket.set_read_timeout(Some(d)).map_err(err)
+                self.socket.set_read_timeout(Some(d)).map_err(err)?;
+                self.blocking.set(true);
+                Ok(())
             }
         }
+    }
+
+    /// Wait up to `wait` for a datagram, then read and classify it as [`Link::recv`] does
+    /// (`Rx::Empty` if none came). Unlike a socket read timeout (which the kernel rounds up
+    /// to its tick: 8 ms late on a 250 Hz kernel), the wait ends within about 1 ms of `wait`:
+    /// on Unix it is a `poll(2)` (millisecond resolution, rounded up, never early), and the
+    /// socket is left non-blocking. Elsewhere it falls back to the socket read timeout.
+    /// Never allocates.
+    pub fn recv_within(&mut self, now_us: u64, wait: Duration) -> Result<Rx> {
+        if !wait.is_zero() && !self.wait_readable(wait)? {
+            return Ok(Rx::Empty);
+        }
+        self.recv(now_us)
+    }
+
+    /// Whether a datagram is waiting, after waiting up to `wait` for one.
+    #[cfg(unix)]
+    fn wait_readable(&mut self, wait: Duration) -> Result<bool> {
+        use std::os::fd::AsRawFd;
+        if self.blocking.get() {
+            self.set_wait(None)?;
+        }
+        let ms = wait.as_micros().div_ceil(1000).min(i32::MAX as u128) as i32;
+        let mut pfd = libc::pollfd {
+            fd: self.socket.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: `pfd` is a valid, initialised pollfd for a socket this Link owns, and the
+        // count is 1; poll(2) only writes `revents`.
+        let n = unsafe { libc::poll(&mut pfd, 1, ms) };
+        if n < 0 {
+            let e = io::Error::last_os_error();
+            return match e.kind() {
+                io::ErrorKind::Interrupted => Ok(false),
+                _ => Err(Error::Link(format!("poll on {}: {e}", self.local))),
+            };
+        }
+        // An error condition (POLLERR) is left for recv to report or clear.
+        Ok(n > 0)
+    }
+
+    #[cfg(not(unix))]
+    fn wait_readable(&mut self, wait: Duration) -> Result<bool> {
+        self.set_wait(Some(wait))?;
+        Ok(true)
     }
 
     /// Read and classify one datagram at `now_us` (caller's monotonic clock, us). Never
@@ -487,6 +542,26 @@ mod tests {
         // Nothing more: an empty non-blocking read.
         link.set_wait(None).unwrap();
         assert_eq!(link.recv(100).unwrap(), Rx::Empty);
+    }
+
+    #[test]
+    fn recv_within_waits_at_least_the_wait_and_wakes_on_a_datagram() {
+        let mut a = Link::bind("127.0.0.1:0".parse().unwrap(), Allow::none(), 1_000_000).unwrap();
+        let mut b = Link::bind(
+            "127.0.0.1:0".parse().unwrap(),
+            Allow::fly(ip("127.0.0.1"), &[ip("127.0.0.1")]),
+            1_000_000,
+        )
+        .unwrap();
+        let start = std::time::Instant::now();
+        assert_eq!(b.recv_within(0, Duration::from_millis(3)).unwrap(), Rx::Empty);
+        assert!(start.elapsed() >= Duration::from_millis(3), "never early");
+        // After a blocking wait was set, recv_within still works (and returns to polling).
+        b.set_wait(Some(Duration::from_millis(1))).unwrap();
+        a.send(&pose(), b.local_addr(), 1).unwrap();
+        let got = b.recv_within(0, Duration::from_secs(2)).unwrap();
+        assert!(matches!(got, Rx::Accepted(_)), "{got:?}");
+        assert_eq!(b.recv_within(0, Duration::ZERO).unwrap(), Rx::Empty);
     }
 
     #[test]
