@@ -147,6 +147,8 @@ pub struct Supervisor {
     target: Option<V3>,
     /// The SET_TARGET for the next ENGAGE.
     requested: Option<V3>,
+    /// The target of every ENGAGE that no SET_TARGET precedes (`wac fly --target`).
+    default_target: Option<V3>,
     last_out: [f64; ACT_DIM],
     overruns: u32,
 }
@@ -170,6 +172,7 @@ impl Supervisor {
             last_pose_valid: None,
             target: None,
             requested: None,
+            default_target: None,
             last_out: [hover_u; ACT_DIM],
             overruns: 0,
         }
@@ -180,6 +183,17 @@ impl Supervisor {
         let motors = MotorMap::new(&config.airframe)?;
         let hover_u = motors.volts_to_unit(config.airframe.hover_voltage());
         Ok(Supervisor::new(Thresholds::new(&config.fly), hover_u))
+    }
+
+    /// Set the target of every ENGAGE that no SET_TARGET precedes (world, protocol frame,
+    /// m; `None`: the position at ENGAGE). Unlike a SET_TARGET it is not used up: it is the
+    /// standing target of `wac fly --target`. A non-finite target is refused (returns false).
+    pub fn set_default_target(&mut self, target: Option<V3>) -> bool {
+        if target.is_some_and(|t| !t.iter().all(|c| c.is_finite())) {
+            return false;
+        }
+        self.default_target = target;
+        true
     }
 
     /// The thresholds in force.
@@ -206,12 +220,13 @@ impl Supervisor {
         }
     }
 
-    /// The target STATUS reports: the active one while ENGAGED, else the one a SET_TARGET
-    /// requested for the next ENGAGE, else NaN (the position at ENGAGE will be used).
+    /// The target STATUS reports: the active one while ENGAGED, else the one the next ENGAGE
+    /// would fly to (a SET_TARGET, else the default target), else NaN (the position at
+    /// ENGAGE will be used).
     pub fn status_target(&self) -> [f32; 3] {
         let t = match self.mode {
             Mode::Engaged => self.target,
-            _ => self.requested,
+            _ => self.requested.or(self.default_target),
         };
         match t {
             Some(t) => [t.x as f32, t.y as f32, t.z as f32],
@@ -363,7 +378,7 @@ impl Supervisor {
         if !level {
             return Err(Reason::Tilt);
         }
-        let target = self.requested.unwrap_or(position);
+        let target = self.requested.or(self.default_target).unwrap_or(position);
         if self.outside_fence(&position, &target) {
             return Err(Reason::Geofence);
         }
@@ -893,6 +908,38 @@ mod tests {
             CommandOutcome::Applied
         );
         assert_eq!(s.engaged_target(), Some(V3::new(1.0, 2.0, -1.0)));
+    }
+
+    #[test]
+    fn default_target_is_used_by_every_engage_until_a_set_target() {
+        let mut s = Supervisor::new(th(), HOVER_U);
+        let standing = [HERE[0] + 0.5, HERE[1], HERE[2]];
+        assert!(s.set_default_target(Some(V3::new(0.5 + 1.0, 2.0, -2.0))));
+        assert!(!s.set_default_target(Some(V3::new(f64::NAN, 0.0, 0.0))));
+        assert_eq!(s.status_target(), standing);
+        let t = feed(&mut s, 0, 600_000);
+        assert_eq!(
+            s.on_command(t, &cmd(Cmd::Engage)).outcome,
+            CommandOutcome::Applied
+        );
+        assert_eq!(s.engaged_target(), Some(V3::new(1.5, 2.0, -2.0)));
+        s.on_command(t, &cmd(Cmd::Release));
+        // Still standing after the engagement; a SET_TARGET overrides it once.
+        assert_eq!(s.status_target(), standing);
+        s.on_command(t, &target(HERE));
+        assert_eq!(
+            s.on_command(t, &cmd(Cmd::Engage)).outcome,
+            CommandOutcome::Applied
+        );
+        assert_eq!(s.engaged_target(), Some(V3::new(1.0, 2.0, -2.0)));
+        s.on_command(t, &cmd(Cmd::Release));
+        assert_eq!(s.status_target(), standing);
+        // Outside the fence around the standing target: refused.
+        assert!(s.set_default_target(Some(V3::new(10.0, 2.0, -2.0))));
+        assert_eq!(
+            s.on_command(t, &cmd(Cmd::Engage)).outcome,
+            CommandOutcome::Refused(Reason::Geofence)
+        );
     }
 
     #[test]
