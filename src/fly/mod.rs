@@ -17,6 +17,7 @@
 //! Touches [`crate::config`] (the `[fly]` and `[sitl]` sections), [`crate::frames`],
 //! [`crate::sim`], [`crate::policy`], [`crate::eval`] and [`crate::mcap_log`].
 
+pub mod cmd;
 pub mod flight_report;
 pub mod link;
 pub mod protocol;
