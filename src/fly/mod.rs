@@ -17,8 +17,11 @@
 //! Touches [`crate::config`] (the `[fly]` and `[sitl]` sections), [`crate::frames`],
 //! [`crate::sim`], [`crate::policy`], [`crate::eval`] and [`crate::mcap_log`].
 
+pub mod clock;
 pub mod cmd;
+pub mod flight_log;
 pub mod flight_report;
 pub mod link;
 pub mod protocol;
+pub mod runner;
 pub mod supervisor;

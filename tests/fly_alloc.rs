@@ -1,0 +1,162 @@
+//! A control cycle of `wac fly` allocates nothing: a counting global allocator (per thread)
+//! watches [`Runner::turn`] handle POSE after POSE, IDLE and ENGAGED, with the flight log on
+//! and STATUS going out at 10 Hz. The log's own threads allocate (they build JSON); they are
+//! not the control thread and are not counted.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::net::UdpSocket;
+use std::time::Duration;
+
+use wac::config::Config;
+use wac::fly::clock::Clock;
+use wac::fly::protocol::{
+    Cmd, Command, MAX_DATAGRAM_LEN, Message, Mode, Pose, VALID_ALL, decode, encode,
+};
+use wac::fly::runner::{FlyOptions, Runner};
+use wac::policy::PidPolicy;
+
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<u64> = const { Cell::new(0) };
+}
+
+struct Counting;
+
+fn note() {
+    let _ = ARMED.try_with(|armed| {
+        if armed.get() {
+            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        }
+    });
+}
+
+// SAFETY: every call is forwarded unchanged to the system allocator; the counter touches
+// only const-initialised thread-locals without destructors.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by `f` on this thread.
+fn allocations<T>(f: impl FnOnce() -> T) -> (T, u64) {
+    COUNT.with(|c| c.set(0));
+    ARMED.with(|a| a.set(true));
+    let out = f();
+    ARMED.with(|a| a.set(false));
+    (out, COUNT.with(Cell::get))
+}
+
+#[test]
+fn a_control_cycle_allocates_nothing() {
+    // The counter sees an allocation when there is one.
+    assert_eq!(
+        allocations(|| std::hint::black_box(Vec::<u8>::with_capacity(8))).1,
+        1
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let vehicle = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let operator = UdpSocket::bind("127.0.0.1:0").unwrap();
+    vehicle.set_nonblocking(true).unwrap();
+    let mut c = Config::embedded();
+    c.fly.bind = "127.0.0.1:0".into();
+    c.fly.vehicle = vehicle.local_addr().unwrap().to_string();
+    c.fly.engage_min_pose_ms = 100;
+    c.fly.pose_timeout_ms = 1000;
+    let clock = Clock::new();
+    let opts = FlyOptions {
+        log: Some(dir.path().join("fly.mcap")),
+        target: None,
+        clock: Some(clock),
+    };
+    let mut runner = Runner::with_link(
+        &c,
+        Box::new(PidPolicy::nominal(&c)),
+        Runner::bind(&c).unwrap(),
+        opts,
+    )
+    .unwrap();
+    let fly = runner.local_addr();
+    let mut seq = 0u32;
+    let mut cycle = |runner: &mut Runner, count: bool| -> u64 {
+        let mut buf = [0u8; MAX_DATAGRAM_LEN];
+        let mut rx = [0u8; 256];
+        seq += 1;
+        let pose = Pose {
+            t_sample_us: clock.now_us(),
+            frame: 1,
+            valid: VALID_ALL,
+            reset_counter: 0,
+            position: [0.01 * f32::from(seq as u16 % 7), 0.0, -2.0],
+            q: [1.0, 0.0, 0.0, 0.0],
+            velocity: [0.0, 0.1, 0.0],
+            angular_velocity: [0.0; 3],
+            position_variance: [0.0; 3],
+            orientation_variance: [0.0; 3],
+        };
+        let b = encode(&Message::Pose(pose), seq, clock.now_us(), &mut buf);
+        vehicle.send_to(b, fly).unwrap();
+        let n = if count {
+            allocations(|| runner.turn(100_000).unwrap()).1
+        } else {
+            runner.turn(100_000).unwrap();
+            0
+        };
+        while vehicle.recv_from(&mut rx).is_ok() {}
+        std::thread::sleep(Duration::from_millis(2));
+        n
+    };
+    // Warm up while IDLE (first sends, first log records), then count IDLE cycles.
+    for _ in 0..80 {
+        cycle(&mut runner, false);
+    }
+    let idle: u64 = (0..50).map(|_| cycle(&mut runner, true)).sum();
+    // ENGAGE from the operator (so STATUS goes out at 10 Hz from now on).
+    let mut buf = [0u8; MAX_DATAGRAM_LEN];
+    let mut rx = [0u8; 256];
+    let engage = Command {
+        cmd: Cmd::Engage,
+        param: [0.0; 3],
+    };
+    operator
+        .send_to(encode(&Message::Command(engage), 1, 0, &mut buf), fly)
+        .unwrap();
+    runner.turn(100_000).unwrap();
+    assert_eq!(runner.supervisor().mode(), Mode::Engaged);
+    let (n, _) = operator.recv_from(&mut rx).unwrap();
+    assert!(decode(&rx[..n]).is_ok());
+    for _ in 0..20 {
+        cycle(&mut runner, false);
+    }
+    let engaged: u64 = (0..300).map(|_| cycle(&mut runner, true)).sum();
+    assert_eq!(runner.supervisor().mode(), Mode::Engaged);
+    assert!(runner.counters().rx_pose_ok() >= 450);
+    assert_eq!(
+        (idle, engaged),
+        (0, 0),
+        "allocations in IDLE and ENGAGED cycles"
+    );
+    let s = runner.shutdown("stop").unwrap();
+    let log = s.log.unwrap();
+    assert_eq!(log.dropped, 0);
+    assert!(
+        log.per_topic["/fly/status"] > 5,
+        "STATUS went out during the counted cycles"
+    );
+}
