@@ -24,4 +24,5 @@ pub mod flight_report;
 pub mod link;
 pub mod protocol;
 pub mod runner;
+pub mod sitl;
 pub mod supervisor;
