@@ -19,6 +19,7 @@
 
 pub mod clock;
 pub mod cmd;
+pub mod demo;
 pub mod flight_log;
 pub mod flight_report;
 pub mod link;
