@@ -36,8 +36,20 @@ pub enum Command {
     /// Fly models on the same seeded hover episodes; a side-by-side table, and with --out a
     /// report (report.md, report.json, SVG figures, an MCAP log for Foxglove).
     Eval(EvalArgs),
-    /// Training figures and a summary table of run folders (episodes.csv, evals.csv, ...).
+    /// Training figures and a summary table of run folders (episodes.csv, evals.csv, ...),
+    /// or the hover report of a flight log (FLIGHT.mcap of wac fly or wac sitl).
     Report(ReportArgs),
+    /// Fly a policy over WACL v1 (UDP): POSE in, MOTORS out, every failsafe; Ctrl-C releases.
+    Fly(FlyArgs),
+    /// The simulated vehicle of WACL v1: POSE at 100 Hz, the training simulator, a flight
+    /// controller that holds, lands and stops, fault injection; ends with a hover report.
+    Sitl(SitlArgs),
+    /// Send one operator command to wac fly and print the STATUS that answers it
+    /// (exit code 0 done, 1 refused, 3 no STATUS).
+    Cmd(CmdArgs),
+    /// fly + sitl + ENGAGE on loopback in one process, ending with the hover report
+    /// (exit code 0 for a hover without failsafe).
+    Demo(DemoArgs),
 }
 
 /// Configuration layers shared by every command.
@@ -141,10 +153,142 @@ pub struct EvalArgs {
 /// Arguments of `wac report`.
 #[derive(Debug, Args)]
 pub struct ReportArgs {
-    /// Run folders written by `wac train`.
-    #[arg(value_name = "RUN_DIR", required = true)]
+    /// Run folders written by `wac train`, or flight logs (.mcap) of `wac fly` or `wac sitl`.
+    #[arg(value_name = "RUN_DIR|FLIGHT.mcap", required = true)]
     pub runs: Vec<PathBuf>,
     /// Write report.md, summary.json and figures/ into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+}
+
+/// What `wac fly` and `wac demo` fly (`wac demo`: the PID unless told).
+#[derive(Debug, Args, Clone)]
+#[group(multiple = false)]
+pub struct PolicyArgs {
+    /// A trained checkpoint (or run folder) to fly.
+    #[arg(long, value_name = "CKPT")]
+    pub policy: Option<PathBuf>,
+    /// Fly a built-in controller instead (pid: the nominal PID).
+    #[arg(long, value_enum)]
+    pub controller: Option<SimController>,
+}
+
+impl PolicyArgs {
+    /// Build the policy.
+    pub fn load(&self, config: &Config) -> Result<Box<dyn Policy>> {
+        match (&self.policy, self.controller) {
+            (Some(p), _) => crate::policy::load_policy(p, config),
+            (None, _) => Ok(Box::new(PidPolicy::nominal(config))),
+        }
+    }
+}
+
+/// Arguments of `wac fly`.
+#[derive(Debug, Args)]
+pub struct FlyArgs {
+    #[command(flatten)]
+    pub what: PolicyArgs,
+    /// The UDP address to bind (fly.bind).
+    #[arg(long, value_name = "IP:PORT")]
+    pub bind: Option<String>,
+    /// The vehicle: MOTORS go here, POSE only from its IP (fly.vehicle).
+    #[arg(long, value_name = "IP:PORT")]
+    pub vehicle: Option<String>,
+    /// An IP allowed to send COMMAND (repeatable; replaces fly.operators).
+    #[arg(long = "operator", value_name = "IP")]
+    pub operators: Vec<String>,
+    /// Write the flight log (Foxglove MCAP) here.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub log: Option<PathBuf>,
+    /// The hover target of every ENGAGE, world NED, m (default: the position at ENGAGE).
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub target: Option<V3>,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+}
+
+/// Arguments of `wac sitl`.
+#[derive(Debug, Args)]
+pub struct SitlArgs {
+    /// The vehicle address to bind (sitl.bind).
+    #[arg(long, value_name = "IP:PORT")]
+    pub bind: Option<String>,
+    /// Where POSE goes: wac fly (sitl.fly).
+    #[arg(long, value_name = "IP:PORT")]
+    pub fly: Option<String>,
+    /// Hover report window after ENGAGE, s; the run ends after it (sitl.report_duration_s).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Simulated seconds per wall second (1: real time).
+    #[arg(long, default_value_t = 1.0)]
+    pub pace: f64,
+    /// The ground-truth log (default: sitl.mcap, in --out if given).
+    #[arg(long, value_name = "FILE.mcap", conflicts_with = "no_log")]
+    pub log: Option<PathBuf>,
+    /// Write no log.
+    #[arg(long)]
+    pub no_log: bool,
+    /// Write report.md, report.json and figures/ here.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+}
+
+/// An operator command.
+#[derive(Debug, Subcommand, Clone, Copy)]
+pub enum CmdAction {
+    /// Hand the vehicle to the policy (if the ENGAGE checks pass).
+    Engage,
+    /// Hand it back to the flight controller (it holds position).
+    Release,
+    /// Stop the motors; latched until wac fly restarts.
+    Kill,
+    /// Leave FAILSAFE for IDLE.
+    Reset,
+    /// Set the hover target, world NED, m.
+    Target {
+        /// X,Y,Z (north, east, down), m.
+        #[arg(value_parser = parse_vec3, allow_hyphen_values = true)]
+        xyz: V3,
+    },
+}
+
+/// Arguments of `wac cmd`.
+#[derive(Debug, Args)]
+pub struct CmdArgs {
+    #[command(subcommand)]
+    pub action: CmdAction,
+    /// The address of wac fly.
+    #[arg(
+        long,
+        value_name = "IP:PORT",
+        default_value = "127.0.0.1:14600",
+        global = true
+    )]
+    pub to: std::net::SocketAddr,
+    /// How long to wait for STATUS, ms.
+    #[arg(long, default_value_t = 500, global = true)]
+    pub wait_ms: u64,
+}
+
+/// Arguments of `wac demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    #[command(flatten)]
+    pub what: PolicyArgs,
+    /// Hover report window after ENGAGE, s (sitl.report_duration_s: 20).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Simulated seconds per wall second (1: real time).
+    #[arg(long, default_value_t = 1.0)]
+    pub pace: f64,
+    /// Wall time before the ENGAGE, s.
+    #[arg(long, value_name = "S", default_value_t = 1.0)]
+    pub engage_after: f64,
+    /// Write fly.mcap, sitl.mcap, report.md, report.json and figures/ here.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     #[command(flatten)]
@@ -192,11 +336,248 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode> {
         Command::Sim(a) => cmd_sim(a),
         Command::Eval(a) => cmd_eval(a),
         Command::Report(a) => cmd_report(a),
+        Command::Fly(a) => cmd_fly(a),
+        Command::Sitl(a) => cmd_sitl(a),
+        Command::Cmd(a) => cmd_cmd(a),
+        Command::Demo(a) => cmd_demo(a),
     }
+}
+
+fn out_line(w: &mut impl Write, text: &str) -> Result<()> {
+    w.write_all(text.as_bytes())
+        .and_then(|()| w.flush())
+        .map_err(|e| Error::io("standard output", e))
+}
+
+fn cmd_fly(a: FlyArgs) -> Result<ExitCode> {
+    let mut cfg = a.cfg.clone();
+    let q = |s: &str| format!("\"{}\"", s.replace('"', ""));
+    if let Some(b) = &a.bind {
+        cfg.set.push(format!("fly.bind={}", q(b)));
+    }
+    if let Some(v) = &a.vehicle {
+        cfg.set.push(format!("fly.vehicle={}", q(v)));
+    }
+    if !a.operators.is_empty() {
+        let list: Vec<String> = a.operators.iter().map(|o| q(o)).collect();
+        cfg.set.push(format!("fly.operators=[{}]", list.join(",")));
+    }
+    let config = cfg.build(&[])?;
+    if a.what.policy.is_none() && a.what.controller.is_none() {
+        return Err(Error::Input(
+            "give --policy CKPT or --controller pid".into(),
+        ));
+    }
+    let policy = a.what.load(&config)?;
+    crate::signals::install();
+    let opts = crate::fly::runner::FlyOptions {
+        log: a.log.clone(),
+        target: a.target,
+        clock: None,
+    };
+    let runner = crate::fly::runner::Runner::new(&config, policy, opts)?;
+    eprintln!(
+        "wac fly: bound {}, vehicle {}, operators {:?}; Ctrl-C to stop",
+        runner.local_addr(),
+        config.fly.vehicle,
+        config.fly.operators
+    );
+    let s = runner.run(&crate::signals::stop_requested)?;
+    let l = &s.engaged_latency;
+    let c = &s.counters;
+    let mut text = format!(
+        "wac fly: {} cycles ({} engaged), engaged loop p50 {} us p99 {} us max {} us;          rx_pose_ok {} rx_rejected {} rx_foreign {} rx_stale {}; ended {} ({})\n",
+        s.cycles,
+        s.engaged_cycles,
+        l.p50_us,
+        l.p99_us,
+        l.max_us,
+        c.rx_pose_ok(),
+        c.rx_rejected,
+        c.rx_foreign,
+        c.rx_stale,
+        s.final_mode,
+        s.final_reason
+    );
+    if let Some(log) = &s.log {
+        text += &format!(
+            "wrote {} ({} messages, {} dropped)\n",
+            log.path.display(),
+            log.messages,
+            log.dropped
+        );
+    }
+    out_line(&mut std::io::stdout().lock(), &text)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_sitl(a: SitlArgs) -> Result<ExitCode> {
+    let mut cfg = a.cfg.clone();
+    if let Some(b) = &a.bind {
+        cfg.set.push(format!("sitl.bind=\"{b}\""));
+    }
+    if let Some(f) = &a.fly {
+        cfg.set.push(format!("sitl.fly=\"{f}\""));
+    }
+    let config = cfg.build(&[])?;
+    let positive = |x: f64| x.is_finite() && x > 0.0;
+    if !positive(a.pace) || a.duration.is_some_and(|d| !positive(d)) {
+        return Err(Error::Input(
+            "--pace and --duration must be positive".into(),
+        ));
+    }
+    let log = match (&a.log, a.no_log, &a.out) {
+        (_, true, _) => None,
+        (Some(p), _, _) => Some(p.clone()),
+        (None, _, Some(dir)) => {
+            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+            Some(dir.join("sitl.mcap"))
+        }
+        (None, _, None) => Some(PathBuf::from("sitl.mcap")),
+    };
+    crate::signals::install();
+    let opts = crate::fly::sitl::SitlOptions {
+        window_s: a.duration,
+        pace: a.pace,
+        log,
+        ..Default::default()
+    };
+    let sitl = crate::fly::sitl::Sitl::new(&config, opts)?;
+    eprintln!(
+        "wac sitl: bound {}, POSE to {}; waiting for ENGAGE (wac cmd engage); Ctrl-C to stop",
+        sitl.local_addr(),
+        config.sitl.fly
+    );
+    let s = sitl.run(&crate::signals::stop_requested)?;
+    let mut text = s.report.text();
+    if let Some(dir) = &a.out {
+        let files = s.report.write(dir)?;
+        text += &format!("wrote {} files into {}\n", files.len(), dir.display());
+    }
+    if let Some(log) = &s.log {
+        text += &format!("wrote {} ({} messages)\n", log.path.display(), log.messages);
+    }
+    out_line(&mut std::io::stdout().lock(), &text)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_cmd(a: CmdArgs) -> Result<ExitCode> {
+    use crate::fly::cmd;
+    use crate::fly::protocol::{Cmd, Command as WaclCommand};
+    let (c, param) = match a.action {
+        CmdAction::Engage => (Cmd::Engage, [0.0; 3]),
+        CmdAction::Release => (Cmd::Release, [0.0; 3]),
+        CmdAction::Kill => (Cmd::Kill, [0.0; 3]),
+        CmdAction::Reset => (Cmd::Reset, [0.0; 3]),
+        CmdAction::Target { xyz } => (Cmd::SetTarget, [xyz.x, xyz.y, xyz.z].map(|v| v as f32)),
+    };
+    let command = WaclCommand { cmd: c, param };
+    let reply = cmd::send(a.to, command, std::time::Duration::from_millis(a.wait_ms))?;
+    out_line(
+        &mut std::io::stdout().lock(),
+        &(cmd::describe(&command, &reply) + "\n"),
+    )?;
+    Ok(match cmd::verdict(&command, reply.status.as_ref()) {
+        cmd::Verdict::Done => ExitCode::SUCCESS,
+        cmd::Verdict::Refused(_) => ExitCode::from(1),
+        cmd::Verdict::NoReply => ExitCode::from(3),
+    })
+}
+
+fn cmd_demo(a: DemoArgs) -> Result<ExitCode> {
+    let config = a.cfg.build(&[])?;
+    let positive = |x: f64| x.is_finite() && x > 0.0;
+    if !positive(a.pace) || a.duration.is_some_and(|d| !positive(d)) {
+        return Err(Error::Input(
+            "--pace and --duration must be positive".into(),
+        ));
+    }
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    crate::signals::install();
+    let opts = crate::fly::demo::DemoOptions {
+        window_s: a.duration,
+        pace: a.pace,
+        engage_after_s: a.engage_after,
+        fly_log: a.out.as_ref().map(|d| d.join("fly.mcap")),
+        sitl_log: a.out.as_ref().map(|d| d.join("sitl.mcap")),
+    };
+    let what = a.what.clone();
+    eprintln!(
+        "wac demo: wac fly + wac sitl on loopback, ENGAGE after {} s, {} s report window",
+        a.engage_after,
+        a.duration.unwrap_or(config.sitl.report_duration_s)
+    );
+    let r = crate::fly::demo::run(
+        &config,
+        move |c| what.load(c),
+        &opts,
+        &crate::signals::stop_requested,
+    )?;
+    let engage = crate::fly::protocol::Command {
+        cmd: crate::fly::protocol::Cmd::Engage,
+        param: [0.0; 3],
+    };
+    let l = &r.fly.engaged_latency;
+    let mut text = format!("{}\n", crate::fly::cmd::describe(&engage, &r.engage));
+    text += &r.sitl.report.text();
+    text += &format!(
+        "wac fly: {} cycles ({} engaged), pose arrival to MOTORS sent p50 {} us, p99 {} us; \
+         vehicle: {} steps, flight controller {}\n",
+        r.fly.cycles,
+        r.fly.engaged_cycles,
+        l.p50_us,
+        l.p99_us,
+        r.sitl.steps,
+        r.sitl.fc_mode.name()
+    );
+    if let Some(dir) = &a.out {
+        let files = r.sitl.report.write(dir)?;
+        text += &format!(
+            "wrote {} files, fly.mcap and sitl.mcap into {}\n",
+            files.len(),
+            dir.display()
+        );
+    }
+    out_line(&mut std::io::stdout().lock(), &text)?;
+    Ok(if r.sitl.report.clean_hover() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
 fn cmd_report(a: ReportArgs) -> Result<ExitCode> {
     let config = a.cfg.build(&[])?;
+    let flights = a
+        .runs
+        .iter()
+        .filter(|p| crate::fly::flight_report::is_mcap(p))
+        .count();
+    if flights > 0 {
+        if flights != a.runs.len() {
+            return Err(Error::Input(
+                "give either run folders or flight logs (.mcap), not both".into(),
+            ));
+        }
+        let mut text = String::new();
+        for (i, path) in a.runs.iter().enumerate() {
+            let r = crate::fly::flight_report::report_mcap(path, &config)?;
+            text += &r.text();
+            if let Some(dir) = &a.out {
+                let dir = if a.runs.len() > 1 {
+                    dir.join(format!("flight{i}"))
+                } else {
+                    dir.clone()
+                };
+                let files = r.write(&dir)?;
+                text += &format!("wrote {} files into {}\n", files.len(), dir.display());
+            }
+        }
+        out_line(&mut std::io::stdout().lock(), &text)?;
+        return Ok(ExitCode::SUCCESS);
+    }
     let runs = report::load_runs(&a.runs)?;
     let fraction = config.eval.success_fraction;
     let summaries: Vec<_> = runs
