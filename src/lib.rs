@@ -13,7 +13,8 @@
 //! * output: [`plot`] (SVG figures), [`mcap_log`] (Foxglove logs, optionally on a thread),
 //!   [`report`] (`wac report`: training figures and summary of run folders);
 //! * tools: [`simtool`] (`wac sim`);
-//! * flight: [`fly`] (the WACL v1 codec, the UDP link, the mode machine and failsafes);
+//! * flight: [`fly`] (the WACL v1 codec, the UDP link, the mode machine and failsafes, the
+//!   flight loop of `wac fly`, the simulated vehicle of `wac sitl`, flight logs and reports);
 //! * command line: [`cli`].
 
 pub mod cli;

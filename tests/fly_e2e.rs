@@ -123,7 +123,10 @@ fn hovers_through_loss_jitter_duplicates_reordering_and_corruption() {
     );
     let (fs, lc) = (s.faults, f.counters);
     assert!(fs.dropped_out > 0 && fs.dropped_in > 0, "{fs:?}");
-    assert!(fs.duplicated > 0 && fs.reordered > 0 && fs.corrupted > 0, "{fs:?}");
+    assert!(
+        fs.duplicated > 0 && fs.reordered > 0 && fs.corrupted > 0,
+        "{fs:?}"
+    );
     // wac fly saw them: duplicates and late ones as stale, corrupted ones rejected.
     assert!(lc.rx_stale > 0 && lc.rx_rejected > 0, "{lc:?}");
 }
@@ -171,7 +174,10 @@ fn lands_after(fault: impl FnOnce(&mut Config), reason: Reason) {
 
 #[test]
 fn estimator_reset_fails_safe_and_the_vehicle_lands() {
-    lands_after(|c| c.sitl.estimator_reset_at_s = 4.0, Reason::EstimatorReset);
+    lands_after(
+        |c| c.sitl.estimator_reset_at_s = 4.0,
+        Reason::EstimatorReset,
+    );
 }
 
 #[test]

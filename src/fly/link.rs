@@ -554,7 +554,10 @@ mod tests {
         )
         .unwrap();
         let start = std::time::Instant::now();
-        assert_eq!(b.recv_within(0, Duration::from_millis(3)).unwrap(), Rx::Empty);
+        assert_eq!(
+            b.recv_within(0, Duration::from_millis(3)).unwrap(),
+            Rx::Empty
+        );
         assert!(start.elapsed() >= Duration::from_millis(3), "never early");
         // After a blocking wait was set, recv_within still works (and returns to polling).
         b.set_wait(Some(Duration::from_millis(1))).unwrap();
