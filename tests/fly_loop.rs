@@ -163,11 +163,16 @@ impl Harness {
 
     /// The MOTORS answering pose `seq` (waiting up to 2 s).
     fn answer(&self, seq: u32) -> Motors {
+        self.answer_with_header(seq).1
+    }
+
+    /// The MOTORS answering pose `seq` and its header (waiting up to 2 s).
+    fn answer_with_header(&self, seq: u32) -> (Header, Motors) {
         let end = Instant::now() + Duration::from_secs(2);
         while Instant::now() < end {
-            for (_, m) in self.motors(Duration::from_millis(20)) {
+            for (h, m) in self.motors(Duration::from_millis(20)) {
                 if m.pose_seq == seq {
-                    return m;
+                    return (h, m);
                 }
             }
         }
@@ -291,15 +296,19 @@ fn pose_timeout_is_noticed_by_the_timer_within_20_ms_then_motors_repeat() {
     h.feed(HERE, 600);
     let st = h.command(Cmd::Engage, [0.0; 3]);
     assert_eq!(st.mode, Mode::Engaged, "{st:?}");
-    let mut last_sent = 0;
+    // The loop's send time of the answer to the last pose, on the shared clock: the pose
+    // arrived a few microseconds before it, so the timeout is crossed at most 50 ms after it.
+    let mut last_answer_us = 0;
     for _ in 0..5 {
         let p = h.pose_at(HERE, 0.0);
-        last_sent = h.clock.now_us();
         let seq = h.send_pose(&p);
-        assert_eq!(h.answer(seq).mode, Mode::Engaged);
+        let (hdr, m) = h.answer_with_header(seq);
+        assert_eq!(m.mode, Mode::Engaged);
+        last_answer_us = hdr.t_send_us;
         std::thread::sleep(Duration::from_millis(10));
     }
-    // Silence. The first FAILSAFE MOTORS carries the loop's send time on the shared clock.
+    // Silence. The first FAILSAFE MOTORS carries the loop's send time on the same clock, so
+    // the measurement does not depend on when this thread reads it.
     let end = Instant::now() + Duration::from_secs(2);
     let mut first = None;
     while first.is_none() && Instant::now() < end {
@@ -315,13 +324,12 @@ fn pose_timeout_is_noticed_by_the_timer_within_20_ms_then_motors_repeat() {
         (0, 0),
         "sent by the timer, answering no pose"
     );
-    let after_last_pose_us = hdr.t_send_us - last_sent;
-    eprintln!("first FAILSAFE MOTORS {after_last_pose_us} us after the last pose was sent");
-    // The timeout is crossed 50 ms after the last pose *arrived* (at or after it was sent);
-    // the MOTORS must leave within 20 ms of that.
+    let after_us = hdr.t_send_us - last_answer_us;
+    eprintln!("first FAILSAFE MOTORS {after_us} us after the last pose was answered");
+    // Crossed 50 ms after the last pose arrived; the MOTORS must leave within 20 ms of that.
     assert!(
-        (50_000..=70_000).contains(&after_last_pose_us),
-        "FAILSAFE MOTORS {after_last_pose_us} us after the last pose was sent"
+        (49_000..=70_000).contains(&after_us),
+        "FAILSAFE MOTORS {after_us} us after the last pose was answered"
     );
     // Not ENGAGED: MOTORS repeats at 10 Hz or faster with no pose arriving.
     let start = Instant::now();
@@ -336,10 +344,10 @@ fn pose_timeout_is_noticed_by_the_timer_within_20_ms_then_motors_repeat() {
     let s = h.finish();
     assert_eq!(s.transitions.len(), 2);
     assert_eq!(s.transitions[1].reason, Reason::PoseTimeout);
+    let noticed = s.transitions[1].at_us - last_answer_us;
     assert!(
-        s.transitions[1].at_us - last_sent <= 70_000,
-        "noticed {} us after the last pose was sent",
-        s.transitions[1].at_us - last_sent
+        (49_000..=70_000).contains(&noticed),
+        "noticed {noticed} us after the last answer"
     );
 }
 
