@@ -383,31 +383,7 @@ fn cmd_fly(a: FlyArgs) -> Result<ExitCode> {
         config.fly.operators
     );
     let s = runner.run(&crate::signals::stop_requested)?;
-    let l = &s.engaged_latency;
-    let c = &s.counters;
-    let mut text = format!(
-        "wac fly: {} cycles ({} engaged), engaged loop p50 {} us p99 {} us max {} us;          rx_pose_ok {} rx_rejected {} rx_foreign {} rx_stale {}; ended {} ({})\n",
-        s.cycles,
-        s.engaged_cycles,
-        l.p50_us,
-        l.p99_us,
-        l.max_us,
-        c.rx_pose_ok(),
-        c.rx_rejected,
-        c.rx_foreign,
-        c.rx_stale,
-        s.final_mode,
-        s.final_reason
-    );
-    if let Some(log) = &s.log {
-        text += &format!(
-            "wrote {} ({} messages, {} dropped)\n",
-            log.path.display(),
-            log.messages,
-            log.dropped
-        );
-    }
-    out_line(&mut std::io::stdout().lock(), &text)?;
+    out_line(&mut std::io::stdout().lock(), &s.text())?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -515,23 +491,7 @@ fn cmd_demo(a: DemoArgs) -> Result<ExitCode> {
         &opts,
         &crate::signals::stop_requested,
     )?;
-    let engage = crate::fly::protocol::Command {
-        cmd: crate::fly::protocol::Cmd::Engage,
-        param: [0.0; 3],
-    };
-    let l = &r.fly.engaged_latency;
-    let mut text = format!("{}\n", crate::fly::cmd::describe(&engage, &r.engage));
-    text += &r.sitl.report.text();
-    text += &format!(
-        "wac fly: {} cycles ({} engaged), pose arrival to MOTORS sent p50 {} us, p99 {} us; \
-         vehicle: {} steps, flight controller {}\n",
-        r.fly.cycles,
-        r.fly.engaged_cycles,
-        l.p50_us,
-        l.p99_us,
-        r.sitl.steps,
-        r.sitl.fc_mode.name()
-    );
+    let mut text = r.text();
     if let Some(dir) = &a.out {
         let files = r.sitl.report.write(dir)?;
         text += &format!(

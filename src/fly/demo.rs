@@ -64,6 +64,29 @@ pub struct DemoResult {
     pub engage: Reply,
 }
 
+impl DemoResult {
+    /// The answer to ENGAGE, the hover report and the loop's numbers, for the terminal.
+    pub fn text(&self) -> String {
+        let engage = Command {
+            cmd: Cmd::Engage,
+            param: [0.0; 3],
+        };
+        let l = &self.fly.engaged_latency;
+        format!(
+            "{}\n{}wac fly: {} cycles ({} engaged), pose arrival to MOTORS sent p50 {} us, \
+             p99 {} us; vehicle: {} steps, flight controller {}\n",
+            cmd::describe(&engage, &self.engage),
+            self.sitl.report.text(),
+            self.fly.cycles,
+            self.fly.engaged_cycles,
+            l.p50_us,
+            l.p99_us,
+            self.sitl.steps,
+            self.sitl.fc_mode.name()
+        )
+    }
+}
+
 /// A copy of `config` wired for loopback on ephemeral ports, with both sockets bound:
 /// (config, fly's link, sitl's link). `fly.vehicle`, `sitl.fly` and `sitl.bind` name the
 /// bound ports; operators are `127.0.0.1`; STATUS goes to the last operator.

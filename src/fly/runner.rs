@@ -87,6 +87,42 @@ pub struct FlySummary {
     pub log: Option<LogSummary>,
 }
 
+impl FlySummary {
+    /// The run in a few lines, for the terminal.
+    pub fn text(&self) -> String {
+        let l = &self.engaged_latency;
+        let c = &self.counters;
+        let mut t = format!(
+            "wac fly: {} cycles ({} engaged); pose arrival to MOTORS sent while engaged: \
+             p50 {} us, p99 {} us, max {} us\n\
+             link: rx_pose_ok {}, rx_rejected {}, rx_foreign {}, rx_stale {}, tx_err {}; \
+             ended {} ({}), {} mode changes\n",
+            self.cycles,
+            self.engaged_cycles,
+            l.p50_us,
+            l.p99_us,
+            l.max_us,
+            c.rx_pose_ok(),
+            c.rx_rejected,
+            c.rx_foreign,
+            c.rx_stale,
+            c.tx_err,
+            self.final_mode,
+            self.final_reason,
+            self.transitions.len()
+        );
+        if let Some(log) = &self.log {
+            t += &format!(
+                "wrote {} ({} messages, {} dropped)\n",
+                log.path.display(),
+                log.messages,
+                log.dropped
+            );
+        }
+        t
+    }
+}
+
 /// The flight loop.
 pub struct Runner {
     link: Link,
