@@ -302,9 +302,15 @@ pub fn load_actor(path: &Path) -> Result<(Mlp<Real>, Config, PathBuf)> {
 /// `model.safetensors` file: the deterministic actor with the checkpoint's own action map.
 /// Its name is the run folder's name (or the file's).
 pub fn load_policy(path: &Path) -> Result<Box<dyn Policy>> {
+    Ok(load_policy_and_config(path)?.0)
+}
+
+/// [`load_policy`], with the configuration the policy was trained with.
+pub fn load_policy_and_config(path: &Path) -> Result<(Box<dyn Policy>, Config)> {
     let (actor, config, dir) = load_actor(path)?;
     let name = policy_name(path, &dir);
-    Ok(Box::new(ActorPolicy::new(&actor, &config, &name)?))
+    let policy = ActorPolicy::new(&actor, &config, &name)?;
+    Ok((Box::new(policy), config))
 }
 
 /// A short label for a model path: the run folder's name, with `/latest` for a latest
