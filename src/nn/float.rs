@@ -202,30 +202,19 @@ fn tanh_loop_f64_avx512(xs: &mut [f64]) {
     tanh_loop_f64(xs)
 }
 
-/// True when the running CPU has AVX-512F (checked once, then cached by std).
+/// True when the running CPU has AVX-512F (checked once, then cached by std). Only x86_64
+/// has the wide loops; other targets (the Jetson's aarch64) use the portable ones.
+#[cfg(target_arch = "x86_64")]
 #[inline]
 pub(crate) fn has_avx512() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    std::arch::is_x86_feature_detected!("avx512f")
 }
 
 /// True when the running CPU has AVX2 (checked once, then cached by std).
+#[cfg(target_arch = "x86_64")]
 #[inline]
 pub(crate) fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    std::arch::is_x86_feature_detected!("avx2")
 }
 
 impl Float for f32 {

@@ -9,7 +9,9 @@
 
 use crate::error::{Error, Result};
 use crate::nn::Activation;
-use crate::nn::float::{Float, has_avx2};
+use crate::nn::float::Float;
+#[cfg(target_arch = "x86_64")]
+use crate::nn::float::has_avx2;
 use crate::nn::mlp::Mlp;
 use crate::task::{ACT_DIM, Action, OBS_DIM, Obs};
 

@@ -8,7 +8,9 @@
 //! Touches [`crate::nn::float`] only.
 
 use crate::nn::Activation;
-use crate::nn::float::{Float, has_avx2};
+use crate::nn::float::Float;
+#[cfg(target_arch = "x86_64")]
+use crate::nn::float::has_avx2;
 
 /// True when a `rows` x `cols` view with strides (`rs`, `cs`) fits in `len` elements.
 fn fits(len: usize, rows: usize, cols: usize, rs: usize, cs: usize) -> bool {
