@@ -19,24 +19,14 @@ use criterion::Criterion;
 use std::hint::black_box;
 use wac::config::Config;
 use wac::fly::clock::{Clock, LatencyHistogram};
-use wac::fly::protocol::{
-    Cmd, Command, MAX_DATAGRAM_LEN, Message, Mode, Pose, VALID_ALL, decode, encode,
-};
+use wac::fly::protocol::{Cmd, Command, MAX_DATAGRAM_LEN, Message, Mode, Pose, decode, encode};
 use wac::fly::runner::{FlyOptions, FlySummary, Runner};
 use wac::policy::PidPolicy;
 
 fn pose(clock: &Clock, k: u32) -> Pose {
     Pose {
-        t_sample_us: clock.now_us(),
-        frame: 1,
-        valid: VALID_ALL,
-        reset_counter: 0,
-        position: [0.01 * (k % 5) as f32, 0.0, -2.0],
-        q: [1.0, 0.0, 0.0, 0.0],
         velocity: [0.0, 0.05, 0.0],
-        angular_velocity: [0.0; 3],
-        position_variance: [0.0; 3],
-        orientation_variance: [0.0; 3],
+        ..Pose::still(clock.now_us(), [0.01 * (k % 5) as f32, 0.0, -2.0], 0.0)
     }
 }
 

@@ -7,9 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use wac::fly::protocol::{
-    MAX_DATAGRAM_LEN, Message, Mode, Motors, Pose, VALID_ALL, decode, encode,
-};
+use wac::fly::protocol::{MAX_DATAGRAM_LEN, Message, Mode, Motors, Pose, decode, encode};
 
 fn wac(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_wac"))
@@ -52,18 +50,11 @@ fn vehicle(
         while !stop.load(Ordering::Relaxed) {
             if Instant::now() >= next {
                 seq += 1;
-                let p = Pose {
-                    t_sample_us: start.elapsed().as_micros() as u64 + 1,
-                    frame: 1,
-                    valid: VALID_ALL,
-                    reset_counter: 0,
-                    position: [0.0, 0.0, -2.0],
-                    q: [1.0, 0.0, 0.0, 0.0],
-                    velocity: [0.0; 3],
-                    angular_velocity: [0.0; 3],
-                    position_variance: [0.0; 3],
-                    orientation_variance: [0.0; 3],
-                };
+                let p = Pose::still(
+                    start.elapsed().as_micros() as u64 + 1,
+                    [0.0, 0.0, -2.0],
+                    0.0,
+                );
                 let _ = sock.send_to(encode(&Message::Pose(p), seq, 0, &mut buf), fly);
                 next += Duration::from_millis(10);
             }

@@ -10,9 +10,7 @@ use std::time::Duration;
 
 use wac::config::Config;
 use wac::fly::clock::Clock;
-use wac::fly::protocol::{
-    Cmd, Command, MAX_DATAGRAM_LEN, Message, Mode, Pose, VALID_ALL, decode, encode,
-};
+use wac::fly::protocol::{Cmd, Command, MAX_DATAGRAM_LEN, Message, Mode, Pose, decode, encode};
 use wac::fly::runner::{FlyOptions, Runner};
 use wac::policy::PidPolicy;
 
@@ -99,16 +97,12 @@ fn a_control_cycle_allocates_nothing() {
         let mut rx = [0u8; 256];
         seq += 1;
         let pose = Pose {
-            t_sample_us: clock.now_us(),
-            frame: 1,
-            valid: VALID_ALL,
-            reset_counter: 0,
-            position: [0.01 * f32::from(seq as u16 % 7), 0.0, -2.0],
-            q: [1.0, 0.0, 0.0, 0.0],
             velocity: [0.0, 0.1, 0.0],
-            angular_velocity: [0.0; 3],
-            position_variance: [0.0; 3],
-            orientation_variance: [0.0; 3],
+            ..Pose::still(
+                clock.now_us(),
+                [0.01 * f32::from(seq as u16 % 7), 0.0, -2.0],
+                0.0,
+            )
         };
         let b = encode(&Message::Pose(pose), seq, clock.now_us(), &mut buf);
         vehicle.send_to(b, fly).unwrap();

@@ -16,7 +16,7 @@ use wac::config::Config;
 use wac::fly::clock::Clock;
 use wac::fly::cmd::{self, Verdict};
 use wac::fly::protocol::{
-    Cmd, Command, Header, MAX_DATAGRAM_LEN, Message, Mode, Motors, Pose, Reason, Status, VALID_ALL,
+    Cmd, Command, Header, MAX_DATAGRAM_LEN, Message, Mode, Motors, Pose, Reason, Status,
     VALID_VELOCITY, decode, encode,
 };
 use wac::fly::runner::{FlyOptions, FlySummary, Runner};
@@ -112,18 +112,9 @@ impl Harness {
     }
 
     fn pose_at(&self, p: [f32; 3], roll_deg: f64) -> Pose {
-        let (s, c) = (0.5 * roll_deg.to_radians()).sin_cos();
         Pose {
-            t_sample_us: self.clock.now_us(),
-            frame: 1,
-            valid: VALID_ALL,
             reset_counter: self.reset_counter,
-            position: p,
-            q: [c as f32, s as f32, 0.0, 0.0],
-            velocity: [0.0; 3],
-            angular_velocity: [0.0; 3],
-            position_variance: [0.0; 3],
-            orientation_variance: [0.0; 3],
+            ..Pose::still(self.clock.now_us(), p, roll_deg)
         }
     }
 

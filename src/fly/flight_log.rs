@@ -738,7 +738,6 @@ impl Drop for FlightLogger {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fly::protocol::VALID_ALL;
 
     #[test]
     fn every_record_becomes_valid_json_and_the_log_reads_back() {
@@ -755,18 +754,7 @@ mod tests {
             fly: json!({}),
         };
         let log = FlightLogger::spawn(&path, clock, &info).unwrap();
-        let pose = Pose {
-            t_sample_us: 5,
-            frame: 1,
-            valid: VALID_ALL,
-            reset_counter: 0,
-            position: [0.0, 0.0, -2.0],
-            q: [1.0, 0.0, 0.0, 0.0],
-            velocity: [0.0; 3],
-            angular_velocity: [0.0; 3],
-            position_variance: [0.0; 3],
-            orientation_variance: [0.0; 3],
-        };
+        let pose = Pose::still(5, [0.0, 0.0, -2.0], 0.0);
         let motors = Motors {
             t_sample_us: 5,
             pose_seq: 1,

@@ -420,21 +420,10 @@ impl Link {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fly::protocol::{Cmd, Command, Mode, Motors, Pose, Reason, VALID_ALL};
+    use crate::fly::protocol::{Cmd, Command, Mode, Motors, Pose, Reason};
 
     fn pose() -> Message {
-        Message::Pose(Pose {
-            t_sample_us: 1,
-            frame: 1,
-            valid: VALID_ALL,
-            reset_counter: 0,
-            position: [0.0, 0.0, -2.0],
-            q: [1.0, 0.0, 0.0, 0.0],
-            velocity: [0.0; 3],
-            angular_velocity: [0.0; 3],
-            position_variance: [0.0; 3],
-            orientation_variance: [0.0; 3],
-        })
+        Message::Pose(Pose::still(1, [0.0, 0.0, -2.0], 0.0))
     }
 
     fn command() -> Message {

@@ -368,6 +368,24 @@ impl fmt::Display for PoseProblem {
 }
 
 impl Pose {
+    /// A valid NED pose of a vehicle at rest at `position` (m, NED), rolled by `roll_deg` about
+    /// its x axis, with zero variances: the usual pose of tests and benchmarks.
+    pub fn still(t_sample_us: u64, position: [f32; 3], roll_deg: f64) -> Pose {
+        let (s, c) = (0.5 * roll_deg.to_radians()).sin_cos();
+        Pose {
+            t_sample_us,
+            frame: PoseFrame::Ned as u8,
+            valid: VALID_ALL,
+            reset_counter: 0,
+            position,
+            q: [c as f32, s as f32, 0.0, 0.0],
+            velocity: [0.0; 3],
+            angular_velocity: [0.0; 3],
+            position_variance: [0.0; 3],
+            orientation_variance: [0.0; 3],
+        }
+    }
+
     /// A valid NED pose with zero variances, from a kinematic state in the protocol frames.
     pub fn from_state(t_sample_us: u64, reset_counter: u8, s: &NedState) -> Pose {
         let v3 = |v: &V3| [v.x as f32, v.y as f32, v.z as f32];

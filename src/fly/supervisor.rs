@@ -590,19 +590,7 @@ mod tests {
 
     /// A valid pose at `p`, rolled by `roll_deg`, sampled at `t_sample_us`.
     fn pose(t_sample_us: u64, p: [f32; 3], roll_deg: f64) -> Pose {
-        let (s, c) = (0.5 * roll_deg.to_radians()).sin_cos();
-        Pose {
-            t_sample_us,
-            frame: 1,
-            valid: VALID_ALL,
-            reset_counter: 0,
-            position: p,
-            q: [c as f32, s as f32, 0.0, 0.0],
-            velocity: [0.0; 3],
-            angular_velocity: [0.0; 3],
-            position_variance: [0.0; 3],
-            orientation_variance: [0.0; 3],
-        }
+        Pose::still(t_sample_us, p, roll_deg)
     }
 
     fn cmd(cmd: Cmd) -> Command {
