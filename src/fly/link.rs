@@ -533,15 +533,21 @@ mod tests {
         assert_eq!(link.recv(100).unwrap(), Rx::Empty);
     }
 
-    #[test]
-    fn recv_within_waits_at_least_the_wait_and_wakes_on_a_datagram() {
-        let mut a = Link::bind("127.0.0.1:0".parse().unwrap(), Allow::none(), 1_000_000).unwrap();
-        let mut b = Link::bind(
+    /// A sender that may talk to nobody, and a `wac fly` link taking everything from loopback.
+    fn loopback_pair() -> (Link, Link) {
+        let a = Link::bind("127.0.0.1:0".parse().unwrap(), Allow::none(), 1_000_000).unwrap();
+        let b = Link::bind(
             "127.0.0.1:0".parse().unwrap(),
             Allow::fly(ip("127.0.0.1"), &[ip("127.0.0.1")]),
             1_000_000,
         )
         .unwrap();
+        (a, b)
+    }
+
+    #[test]
+    fn recv_within_waits_at_least_the_wait_and_wakes_on_a_datagram() {
+        let (mut a, mut b) = loopback_pair();
         let start = std::time::Instant::now();
         assert_eq!(
             b.recv_within(0, Duration::from_millis(3)).unwrap(),
@@ -558,13 +564,7 @@ mod tests {
 
     #[test]
     fn send_numbers_each_type_from_one() {
-        let mut a = Link::bind("127.0.0.1:0".parse().unwrap(), Allow::none(), 1_000_000).unwrap();
-        let mut b = Link::bind(
-            "127.0.0.1:0".parse().unwrap(),
-            Allow::fly(ip("127.0.0.1"), &[ip("127.0.0.1")]),
-            1_000_000,
-        )
-        .unwrap();
+        let (mut a, mut b) = loopback_pair();
         b.set_wait(Some(Duration::from_secs(2))).unwrap();
         let to = b.local_addr();
         assert_eq!(a.send(&pose(), to, 10).unwrap(), 1);

@@ -95,6 +95,7 @@ impl Learner for Wac {
     }
 
     fn learn(&mut self, replay: &Replay<Real>, k: u64, rng: &mut Rng) -> LearnStats {
+        let watching = self.watching(k);
         let s = &mut self.s;
         s.sample(replay, rng);
         // ALGO: y = r + gamma (1 - terminated) Q'(s', mu'(s')) with the TARGET networks
@@ -109,7 +110,6 @@ impl Learner for Wac {
         // ALGO: soft target update t <- tau online + (1 - tau) t
         s.ac.soft_update(s.tau);
         // WAC (optional): fine-tune the gain net through the critic while the watcher acts
-        let watching = !self.withdrawn && k < self.schedule.withdraw_step();
         let watcher_q = if self.finetune && watching {
             self.watcher.finetune(&s.batch.s, &s.idx, replay, &mut s.ac)
         } else {
