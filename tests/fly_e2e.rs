@@ -32,7 +32,11 @@ fn fly_and_sitl(
     let fly_addr = fly_link.local_addr();
     let clock = Clock::new();
     let stop_fly = AtomicBool::new(false);
+    let stop_sitl = AtomicBool::new(false);
     std::thread::scope(|s| {
+        // If the operator panics (a refused command), stop both loops so that the scope's joins
+        // return and the test fails instead of hanging.
+        let _stop_on_panic = StopOnDrop(&stop_fly, &stop_sitl);
         let c = &c;
         let fly = s.spawn(|| {
             let opts = FlyOptions {
@@ -54,7 +58,7 @@ fn fly_and_sitl(
             };
             Sitl::with_link(c, sitl_link, opts)
                 .unwrap()
-                .run(&|| false)
+                .run(&|| stop_sitl.load(Ordering::Relaxed))
                 .unwrap()
         });
         operator(fly_addr);
@@ -62,6 +66,17 @@ fn fly_and_sitl(
         stop_fly.store(true, Ordering::Relaxed);
         (sitl, fly.join().unwrap())
     })
+}
+
+/// Sets both stop flags when dropped: on the normal path after both loops are joined, on a
+/// panic of the operator during unwinding.
+struct StopOnDrop<'a>(&'a AtomicBool, &'a AtomicBool);
+
+impl Drop for StopOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
+        self.1.store(true, Ordering::Relaxed);
+    }
 }
 
 fn send(to: SocketAddr, cmd: Cmd) {
