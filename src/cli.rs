@@ -2,8 +2,6 @@
 //!
 //! Commands are thin: each parses its arguments, builds the validated [`Config`], calls one
 //! library function and prints. Doc comments here are the `--help` text.
-//!
-//! Touches [`crate::config`] and the module behind each subcommand.
 
 use std::io::Write;
 use std::path::PathBuf;

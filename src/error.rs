@@ -2,7 +2,6 @@
 //!
 //! Every fallible operation in `wac` returns [`Result`]. Messages are written to be printed
 //! on one line by `main` and name the file, key and value involved where there is one.
-//! Touches nothing else; every other module uses it.
 
 use std::fmt;
 use std::io;

@@ -1,6 +1,6 @@
 //! The protocol's frames and the simulator's, and every map between them used in flight.
 //!
-//! WACL v1 (`flight-protocol.md` section 2) speaks a z-down world (NED, or FRD with a fixed
+//! WACL v1 (docs/protocol.md §5) speaks a z-down world (NED, or FRD with a fixed
 //! heading offset), an FRD body, and a Hamilton quaternion (w, x, y, z) from body to world.
 //! The simulator and the policy's observation use a z-up world and an FLU body. With
 //! C = diag(1, -1, -1) (a half turn about x, its own inverse):
@@ -12,9 +12,6 @@
 //! the volts <-> normalised motor command map ([`MotorMap`]), and [`observation`], which builds
 //! the policy's observation from a protocol state and the hover target exactly as the
 //! simulator does during training.
-//!
-//! Touches [`crate::sim`] (vector types), [`crate::task`] (the one observation builder) and
-//! [`crate::config`] (airframe and task sections).
 
 use crate::config::{Airframe, TaskConfig};
 use crate::error::{Error, Result};

@@ -1,23 +1,35 @@
 //! `wac`: train, evaluate and fly watcher-actor-critic (WAC) hover controllers for quadrotors.
 //!
-//! Layers, bottom to top (lower layers never import higher ones):
+//! Layers, bottom to top, and the modules in each. Every module imports only modules listed
+//! before it, so the list is also an order in which the crate could be built up
+//! (`tests/layers.rs` checks every `crate::` path in `src/` against it, and that every module
+//! is listed once).
 //!
-//! * core: [`config`] (every parameter, embedded defaults, validation), [`error`], [`seeding`];
-//! * physics: [`sim`] (the quadrotor, f64, sub-stepped), [`motor`] (the throttle motor model);
+//! * base: [`error`] (the error type), [`fsio`] (atomic and special-file writes), [`seeding`]
+//!   (named random streams), [`signals`] (Ctrl-C and SIGTERM);
+//! * file formats: [`plot`] (SVG figures), [`mcap_log`] (Foxglove logs, optionally on a thread);
+//! * parameters: [`motor`] (the throttle motor model's parameters and closed forms),
+//!   [`config`] (every parameter, embedded defaults, validation), [`perturb`] (seeded airframe
+//!   perturbations);
+//! * physics: [`sim`] (the quadrotor, f64, sub-stepped, both motor models);
 //! * task: [`task`] (the hover task: observation, reward, termination, action map), [`frames`]
 //!   (the flight protocol's frames to the simulator's, motor order, the flight observation);
-//! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`policy`] (what flies);
-//! * learning: [`nn`] (hand-written networks, Adam, weights on disk), [`rl`] (the actor-critic
-//!   update of QAC, DDPG and WAC);
+//! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`nn`] (hand-written
+//!   networks, Adam, weights on disk, inference), [`policy`] (what flies: an actor or the PID);
+//! * learning: [`rl`] (replay, noise, the blend schedule, the watcher, the actor-critic update
+//!   and the learners QAC, DDPG and WAC), [`run_folder`] (every file of a training run:
+//!   rows, summary, checkpoints);
 //! * running: [`eval`] (seeded rollouts, hover metrics, disturbance scenarios, the report),
-//!   [`train`] (the training loop and its run folder), [`experiment`] (`wac experiment`: many
-//!   runs as child processes, the summary across seeds);
-//! * output: [`plot`] (SVG figures), [`mcap_log`] (Foxglove logs, optionally on a thread),
-//!   [`report`] (`wac report`: training figures and summary of run folders);
-//! * tools: [`simtool`] (`wac sim`), [`tune`] (`wac tune`: PID gains of an airframe);
-//! * flight: [`fly`] (the WACL v1 codec, the UDP link, the mode machine and failsafes, the
-//!   flight loop of `wac fly`, the simulated vehicle of `wac sitl`, flight logs and reports);
+//!   [`train`] (the training loop), [`report`] (`wac report`: training figures and summary of
+//!   run folders), [`experiment`] (`wac experiment`: many runs as child processes, the summary
+//!   across seeds), [`simtool`] (`wac sim`), [`tune`] (`wac tune`: PID gains of an airframe);
+//! * flight: [`fly`] (the WACL v1 codec, the UDP link, the PX4 link, the mode machine and
+//!   failsafes, the flight loop of `wac fly`, the simulated vehicle of `wac sitl`, flight logs
+//!   and reports);
 //! * command line: [`cli`].
+//!
+//! The documents behind the code: `docs/method.md` (the learners), `docs/model.md` (the
+//! simulator and the task), `docs/protocol.md` (WACL v1), `docs/px4.md`, `docs/airframes.md`.
 
 pub mod cli;
 pub mod config;

@@ -18,8 +18,6 @@
 //!
 //! Messages are not compressed (the `mcap` crate is built without zstd and lz4): no C code to
 //! build, and no core spent compressing next to a control loop.
-//!
-//! Touches the file system only; [`crate::eval`] and the flight loop write through it.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};

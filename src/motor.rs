@@ -11,7 +11,7 @@
 //! This module holds the parameters ([`ThrottleMotor`], a table of the airframe config), their
 //! validation, the derived constants of the sub-step ([`ThrottleConsts`]) and the closed forms
 //! the tests and the PID use (steady thrust, the hover command, the inverse thrust curve).
-//! The sub-step itself is in [`crate::sim`]. Touches nothing else.
+//! The sub-step itself is in [`crate::sim`].
 
 use serde::{Deserialize, Serialize};
 
@@ -25,7 +25,7 @@ pub const MAX_DELAY_SUBSTEPS: usize = 80;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum MotorModel {
-    /// RLSchool's DC motor: the command is four voltages (quadrotor-model.md section 4).
+    /// RLSchool's DC motor: the command is four voltages (docs/model.md §4).
     Rlschool,
     /// Normalised throttle u in [0, 1] per rotor with a lagged rotor and a thrust curve.
     Throttle,

@@ -5,8 +5,6 @@
 //! 1 + s U(lo, hi), s = +1 or -1 with equal chance, so with `[lo, hi] = [0.1, 0.2]` every
 //! parameter is off by 10-20% in a random direction. The draws come from the given stream in a
 //! fixed order (per parameter: the sign, then the size), so an episode seed fixes the vehicle.
-//!
-//! Touches [`crate::config`] (the airframe) and [`crate::seeding`] (the stream type).
 
 use rand::RngExt;
 

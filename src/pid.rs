@@ -1,4 +1,4 @@
-//! The cascaded hover PID (method.md section 5.1): the watcher's controller, the baseline, and
+//! The cascaded hover PID (docs/method.md §5.1): the watcher's controller, the baseline, and
 //! the flight controller emulated by `wac sitl`.
 //!
 //! The controller reads only the 16-value observation and its own integrators, so it sees what
@@ -6,9 +6,6 @@
 //! on every call), so a network can supply new gains each step without resetting it. The one
 //! evaluation function, [`evaluate`], can also return the derivative of each motor voltage
 //! with respect to the seven adjustable gains, for the watcher's optional fine-tuning.
-//!
-//! Touches [`crate::task`] (observation layout, [`crate::task::Obs`]) and
-//! [`crate::config`] (nominal gains and limits).
 
 use crate::config::{Config, MotorModel};
 use crate::motor::curve_command;

@@ -6,8 +6,6 @@
 //! build or run time (viewers render the `sans-serif` text with any font they have), and every
 //! series is a `<g class="series" data-name="...">` element with a stable `id`, so tests and
 //! scripts can find it. Text widths are estimated (0.6 em per character) for the layout.
-//!
-//! Touches nothing; [`crate::eval`] and [`crate::report`] build figures with it.
 
 use std::fmt::Write as _;
 

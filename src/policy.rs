@@ -2,8 +2,6 @@
 //!
 //! Evaluation, `wac sim`, `wac fly` and `wac sitl` fly anything that maps an observation to
 //! four motor voltages: a trained actor (wrapped with its action map) or the nominal PID.
-//!
-//! Touches [`crate::task`] (observation and action types) and [`crate::pid`].
 
 use crate::config::Config;
 use crate::nn::{ActorInference, Mlp, Real};

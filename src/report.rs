@@ -16,8 +16,6 @@
 //! time in band, horizontal drift). The table gives, per run: episodes, steps, wall time,
 //! crashes, the first evaluation meeting hover success (no crash and time in band at least
 //! `eval.success_fraction`) with its step and wall time, and the final evaluation.
-//!
-//! Touches [`crate::run_folder`] (the run folders), the output directory and [`crate::plot`].
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -3,7 +3,7 @@
 //! Every random draw in `wac` comes from a [`Rng`] made here from the run's master seed and a
 //! named purpose (training resets, evaluation resets, noise, network initialisation, replay
 //! sampling, ...). Streams do not overlap in practice and do not shift when another stream
-//! draws more or fewer numbers, so one seed reproduces a run exactly. Touches nothing else.
+//! draws more or fewer numbers, so one seed reproduces a run exactly.
 
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;

@@ -1,8 +1,6 @@
 //! Ctrl-C and termination requests: SIGINT, SIGTERM (and SIGHUP) set one process-wide flag
 //! that long-running loops (training, `wac fly`, `wac sitl`) poll, so they can finish the
 //! current step, save, flush and exit cleanly.
-//!
-//! Touches nothing else in the crate.
 
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -1,5 +1,5 @@
-//! The 6-DOF quadrotor simulator, in f64: RLSchool 0.3.1's (`quadrotor-model.md` sections
-//! 1-4) and the normalised-throttle airframes of docs/airframes.md.
+//! The 6-DOF quadrotor simulator, in f64: RLSchool 0.3.1's (docs/model.md §1-§4) and the
+//! normalised-throttle airframes of docs/airframes.md.
 //!
 //! State in, state out, and no randomness of its own: [`substep`] (RLSchool's motors, four
 //! voltages) and [`substep_throttle`] (the throttle model of [`crate::motor`], four commands in
@@ -12,8 +12,8 @@
 //! the rigid-body integration (so the same B, R and sub-step scheme) and adds the gyroscopic
 //! term -omega x (J omega), thrust-proportional yaw torque and rotor drag.
 //!
-//! Touches [`crate::config::Airframe`] and [`crate::motor`] only. The hover task, evaluation,
-//! `wac sitl` and the benchmarks all step the vehicle through this module.
+//! The hover task, evaluation, `wac sitl` and the benchmarks all step the vehicle through this
+//! module.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -49,7 +49,7 @@ impl std::fmt::Display for SimFault {
     }
 }
 
-/// The simulator state (`quadrotor-model.md` section 1).
+/// The simulator state (docs/model.md §1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct State {
     /// Position relative to the start point, world frame (z up), m.
@@ -191,7 +191,7 @@ fn skew(u: &V3) -> M3 {
     M3::new(0.0, -u.z, u.y, u.z, 0.0, -u.x, -u.y, u.x, 0.0)
 }
 
-/// One physics sub-step of h seconds (`quadrotor-model.md` section 4), in RLSchool's order.
+/// One physics sub-step of h seconds (docs/model.md §4), in RLSchool's order.
 ///
 /// `volts` are clipped to the airframe's range with two comparisons, as RLSchool does.
 #[must_use = "the sub-step returns the new state"]
@@ -246,7 +246,7 @@ pub fn substep(
     integrate(s, &force, &tau, rotor, power, k)
 }
 
-/// The rigid body over one sub-step (`quadrotor-model.md` sections 4.3-4.5), from the body
+/// The rigid body over one sub-step (docs/model.md §4.3-§4.5), from the body
 /// force and torque; shared by both motor models.
 #[inline(always)]
 fn integrate(

@@ -4,9 +4,6 @@
 //! exact start state or a seeded random kick, and writes one CSV row per control step: the
 //! step, reward, terminated and truncated flags, the 16 observation values, and the world
 //! position and velocity. Useful to replay a motor log through the model or to script it.
-//!
-//! Touches [`crate::task`] (the environment), [`crate::pid`] (the PID controller) and
-//! [`crate::seeding`] (the kick).
 
 use std::io::Write;
 use std::path::Path;

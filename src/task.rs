@@ -4,9 +4,6 @@
 //! by training, evaluation, `wac fly` and `wac sitl`, so simulation and flight cannot drift
 //! apart), the reward term by term, the seeded start kick, the crash test, and the one map
 //! between the policy's normalised actions and motor volts ([`ActionMapper`]).
-//!
-//! Touches [`crate::sim`] (the vehicle), [`crate::config`] (airframe and task sections) and
-//! [`crate::seeding`] (the random start kick).
 
 use rand::RngExt;
 
@@ -42,7 +39,7 @@ pub const OBS_YAW: usize = 14;
 /// The gravity vector of the accelerometer channels (RLSchool hard-codes 9.8).
 const OBS_GRAVITY: f64 = 9.8;
 
-/// Build the 16-value observation (`quadrotor-model.md` section 5) from a kinematic state.
+/// Build the 16-value observation (docs/model.md §5) from a kinematic state.
 ///
 /// `p` is the displacement from the start point (world, z up), `v` the world velocity,
 /// `omega` the body rates, `r` body-to-world and `b` its general inverse, `z_offset` the start
@@ -298,7 +295,7 @@ impl HoverTask {
         })
     }
 
-    /// The hover reward of a state (`quadrotor-model.md` section 8).
+    /// The hover reward of a state (docs/model.md §8).
     fn reward(&self, s: &State, crashed: bool) -> f64 {
         let c = &self.cfg;
         let energy = -(self.control_dt * s.power).min(c.healthy_reward);

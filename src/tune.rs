@@ -23,7 +23,6 @@
 //!    0-99).
 //!
 //! Everything is deterministic: the same configuration and options give the same gains.
-//! Touches [`crate::config`], [`crate::task`], [`crate::policy`] and [`crate::seeding`].
 
 use crate::config::{Airframe, Config, ConfigBuilder, MotorModel, PidConfig};
 use crate::policy::{PidPolicy, Policy};

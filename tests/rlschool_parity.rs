@@ -1,6 +1,6 @@
 //! Replays every RLSchool recording in `WAC_RLSCHOOL_FIXTURES` (default
 //! `../shared/fixtures/rlschool`) through the hover task and checks loose parity
-//! (`quadrotor-model.md` section 11): every observation value within 1e-4 of RLSchool's over
+//! (docs/model.md §11): every observation value within 1e-4 of RLSchool's over
 //! the first 100 steps and within 1e-3 over the whole trajectory, rewards within 1e-3, the
 //! episode ending on the same step. New recordings dropped into the folder are picked up.
 

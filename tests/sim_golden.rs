@@ -1,7 +1,7 @@
-//! The float64 golden vectors of `quadrotor-model.md` section 14 (G1-G8 and the unit checks),
+//! The float64 golden vectors of docs/model.md §14 (G1-G8 and the unit checks),
 //! to 1e-9 (absolute for |x| <= 1, relative above), and physics checks of our own: the hover
 //! voltage holds a spun-up vehicle still, free fall at the minimum voltage, equal voltages give
-//! no rotation, the torque sign map, and the open-loop sag of section 10.
+//! no rotation, the torque sign map, and the open-loop sag of docs/model.md §10.
 
 use wac::config::{Config, ConfigBuilder};
 use wac::sim::{Quadrotor, V3};

@@ -41,7 +41,7 @@ fn check_socket_addr(v: &mut Validator, key: &str, text: &str) {
 const MAX_MS: u64 = 3_600_000;
 
 /// `wac fly`: addresses, rates and every threshold of the WACL v1 mode machine and failsafes
-/// (`flight-protocol.md` sections 4 and 5). Durations in ms, angles in degrees, distances in m.
+/// (docs/protocol.md §4, §6). Durations in ms, angles in degrees, distances in m.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FlyConfig {
@@ -264,7 +264,7 @@ impl FlyConfig {
     }
 }
 
-/// `wac sitl`: the simulated vehicle of WACL v1 (`flight-protocol.md` section 6) and its fault
+/// `wac sitl`: the simulated vehicle of WACL v1 (docs/protocol.md §10) and its fault
 /// injection. A time key `*_at_s` counts from the start of the run; a negative one means never.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -13,7 +13,7 @@
 //! problem collector. A new section: a file, a field of [`Config`], a table in
 //! `configs/wac.toml`, a `validate` call in [`Config::validate`].
 //!
-//! Touches only [`crate::error`]. Every other module receives its section of [`Config`].
+//! Every other module receives its section of [`Config`].
 
 mod airframe;
 mod builder;

@@ -14,7 +14,7 @@ pub enum Activation {
     Relu,
 }
 
-/// Network shapes (method.md section 2.2).
+/// Network shapes (docs/method.md §2.2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NetworkConfig {

@@ -14,7 +14,7 @@ pub enum NoiseKind {
     Gaussian,
 }
 
-/// Exploration noise, in normalised action units (method.md section 2.4).
+/// Exploration noise, in normalised action units (docs/method.md §2.4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NoiseConfig {

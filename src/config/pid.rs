@@ -30,7 +30,7 @@ pub struct PidGains {
     pub kd_xy: f64,
 }
 
-/// Nominal gains and limits of the cascaded hover PID (method.md section 5).
+/// Nominal gains and limits of the cascaded hover PID (docs/method.md §5.1, §5.2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PidConfig {

@@ -47,7 +47,7 @@ pub enum ReplayCheckpoint {
     Never,
 }
 
-/// The training loop and the learner's hyperparameters (method.md section 7).
+/// The training loop and the learner's hyperparameters (docs/method.md §7).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {

@@ -16,7 +16,7 @@ pub enum Decay {
     Exponential,
 }
 
-/// The watcher and its blend (method.md section 5). Used only by `algo = "wac"`.
+/// The watcher and its blend (docs/method.md §5). Used only by `algo = "wac"`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WacConfig {

@@ -11,12 +11,10 @@
 //!   `(settle_steps, planned_steps]`: with the defaults, steps 201-1000 (the last 800, Python's
 //!   `[200:1000]` on per-step rows). The full window is `(0, planned_steps]`.
 //! * Statistics over several episodes pool every step of every episode in the window (as
-//!   method.md section 5.2 does); a crashed episode contributes the steps it flew.
+//!   docs/method.md §5.2 does); a crashed episode contributes the steps it flew.
 //! * Standard deviations are population deviations (divided by n).
 //! * Deviations: x and y against the start point, z as height minus the target height.
 //! * "In the band" is |height - target| < band, strictly, as in the reward.
-//!
-//! Touches only [`super::trajectory`].
 
 use serde::Serialize;
 

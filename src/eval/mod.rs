@@ -11,9 +11,6 @@
 //!   trajectories;
 //! * [`scenario`]: the disturbance scenarios;
 //! * [`output`]: the terminal table, `report.md`, `report.json`, the figures and the MCAP log.
-//!
-//! Touches [`crate::task`] (the environment), [`crate::policy`] (what flies),
-//! [`crate::seeding`] and [`crate::config`] (`[eval]`).
 
 pub mod metrics;
 pub mod output;

@@ -12,8 +12,6 @@
 //! * `/<model>/state`: `wac.VehicleState` (position, velocity, attitude, volts, reward, ...),
 //!   for the Plot panel;
 //! * `/episodes`: a `wac.EpisodeEvent` at the start and the end of every episode.
-//!
-//! Touches the file system (the output directory), [`crate::plot`] and [`crate::mcap_log`].
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -19,9 +19,6 @@
 //!
 //! Times are rounded to whole control steps: a disturbance starting at `start` acts from sample
 //! k0 = round(start / dt) on, that is during steps k0 + 1, k0 + 2, ...
-//!
-//! Touches [`crate::config`] (the scenario tables and the airframe), [`crate::sim`] (the
-//! [`Disturbance`] it sets) and [`crate::seeding`].
 
 use std::f64::consts::TAU;
 

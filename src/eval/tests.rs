@@ -81,7 +81,7 @@ fn pid_baseline_hovers_on_the_seeded_episodes() {
     assert!(m.steady.deviation.z.mean_abs < 0.1, "{m:?}");
     assert!(m.steady.mean_horizontal_distance < 0.5, "{m:?}");
     assert!(m.time_in_band > 0.99, "{m:?}");
-    // About 93% of the return ceiling (method.md 5.2: about 10,100 of 10,884).
+    // About 93% of the return ceiling (docs/method.md §5.2: about 10,100 of 10,884).
     assert!(m.mean_return > 9_500.0 && m.mean_return < 10_884.0, "{m:?}");
     // Every episode settled after its kick.
     assert_eq!(r.recovery.recovered, episodes, "{:?}", r.recovery);

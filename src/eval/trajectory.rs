@@ -4,9 +4,6 @@
 //! each of them is a pure function of recorded data (a flight log can be turned into the same
 //! type later). Sample 0 is the state just after the reset; sample k is the state after
 //! control step k, with the voltages, external force and reward of that step.
-//!
-//! Touches [`crate::sim`] (the state it samples) and [`crate::task`] (the one observation
-//! builder, for the Euler angles and the height).
 
 use serde::Serialize;
 

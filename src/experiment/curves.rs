@@ -9,8 +9,6 @@
 //!   curve is read at the same global steps, as a step function (a count changes at an episode
 //!   end) or by linear interpolation (wall time), and not beyond the seed's last step; or, for
 //!   rows logged at fixed steps, matched on the exact step.
-//!
-//! Touches nothing.
 
 use super::stats;
 

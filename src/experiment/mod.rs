@@ -28,9 +28,6 @@
 //! DIR/logs/<run>.stdout, DIR/logs/<run>.stderr
 //! DIR/summary.md, DIR/summary.json, DIR/figures/*.svg
 //! ```
-//!
-//! Touches the file system, child processes and signals ([`crate::signals`]), [`crate::config`]
-//! and, through [`summary`], the evaluation and the plots.
 
 pub mod curves;
 mod render;

@@ -2,9 +2,6 @@
 //! figures with their captions, every run, every statistic) and `figures/*.svg`, the analogues
 //! of the paper's figures 6, 7, 8, 11, 13, 14 and 15, with one curve per group (the mean across
 //! seeds and a band of one standard deviation), aligned as [`super::curves`] describes.
-//!
-//! Touches the experiment folder (written atomically through [`crate::fsio`]) and
-//! [`crate::plot`].
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

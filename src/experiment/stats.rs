@@ -6,8 +6,6 @@
 //! quantiles of those means (linear interpolation between order statistics). Each interval has
 //! its own random stream, named by its purpose, derived from the bootstrap seed, so an interval
 //! does not change when another is added, and the whole summary is reproducible.
-//!
-//! Touches only [`crate::seeding`].
 
 use rand::RngExt;
 use serde::{Deserialize, Serialize};

@@ -14,10 +14,6 @@
 //! (`checkpoints/best`) fly the same evaluation episodes ([`crate::eval::evaluate_models`] with
 //! [`EvalOptions::from_config`] of the summary's configuration), with the nominal PID as a
 //! reference row.
-//!
-//! Touches the file system (run folders read, the experiment folder written),
-//! [`crate::report`] (loaders), [`crate::eval`], [`crate::run_folder`] and
-//! [`crate::plot`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -7,8 +7,6 @@
 //! demo`) can share one `Clock`, so their timestamps compare directly.
 //!
 //! [`LatencyHistogram`] records durations in 1 us bins without allocating after creation.
-//!
-//! Touches `std::time` only.
 
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 

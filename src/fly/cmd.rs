@@ -10,8 +10,6 @@
 //! Each run binds a new ephemeral port on the unspecified address of the destination's
 //! family (the kernel picks the source IP, which must be one of `fly.operators`), so each run
 //! is a new sender for the sequence rule and numbers its COMMAND 1.
-//!
-//! Touches [`crate::fly::link`] and [`crate::fly::protocol`].
 
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
 use std::time::{Duration, Instant};

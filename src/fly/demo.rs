@@ -8,9 +8,6 @@
 //! over; then the flight loop is stopped (it releases the vehicle and finishes its log).
 //! Both sockets bind ephemeral ports on 127.0.0.1 ([`loopback`]), so a demo never collides
 //! with a `wac fly` or `wac sitl` already running on the configured ports.
-//!
-//! Touches [`crate::fly::runner`], [`crate::fly::sitl`], [`crate::fly::cmd`] and
-//! [`crate::policy`].
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};

@@ -24,9 +24,6 @@
 //! | `/fly/status` | `wac.Status` | every STATUS sent |
 //! | `/fly/events` | `wac.FlyEvent` | mode transitions, commands and their outcome, dropped datagrams, start and shutdown |
 //! | `/fly/link` | `wac.LinkCounters` | link counters, at the STATUS rate |
-//!
-//! Touches [`crate::mcap_log`], [`crate::fly::protocol`], [`crate::fly::link`] and
-//! [`crate::fly::supervisor`] (the types it records).
 
 use std::net::SocketAddr;
 use std::path::Path;

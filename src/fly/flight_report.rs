@@ -17,9 +17,6 @@
 //! window counts as outside the band, as in evaluation. The time in the band and hover success
 //! leave out the first `eval.settle_steps` (at most half of the flight), as in evaluation;
 //! deviations, velocities and angles are reported over the whole window.
-//!
-//! Touches [`crate::eval`] (trajectory and metrics), [`crate::plot`], [`crate::fsio`] and the
-//! `mcap` crate's reader.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

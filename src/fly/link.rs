@@ -1,5 +1,5 @@
 //! A UDP socket that speaks WACL v1: the who-may-talk rule, the duplicate filter and the link
-//! counters of STATUS (`flight-protocol.md` sections 1 and 4).
+//! counters of STATUS (docs/protocol.md §3, §4).
 //!
 //! [`Link::recv`] reads one datagram into a fixed buffer (no allocation) and classifies it:
 //!
@@ -14,8 +14,6 @@
 //! COMMAND only from the operators' IPs ([`Allow::fly`]); the vehicle side and the operator
 //! side have their own ([`Allow::vehicle`], [`Allow::operator`]). [`Link::send`] encodes into a
 //! fixed buffer with this sender's per-type seq ([`TxSeq`]).
-//!
-//! Touches [`crate::fly::protocol`], [`crate::error`] and `std::net::UdpSocket` only.
 
 use std::io;
 use std::net::{IpAddr, SocketAddr, UdpSocket};

@@ -16,8 +16,6 @@
 //! * [`demo`]: fly + sitl + ENGAGE on loopback (`wac demo`).
 //!
 //! Frame conversions and the flight observation live one layer down, in [`crate::frames`].
-//! Touches [`crate::config`] (the `[fly]` and `[sitl]` sections), [`crate::frames`],
-//! [`crate::sim`], [`crate::policy`], [`crate::eval`] and [`crate::mcap_log`].
 
 pub mod clock;
 pub mod cmd;

@@ -1,7 +1,7 @@
 //! WACL v1, the flight-link protocol of `wac fly`: the codec of its four messages and the
 //! receiver's sequence rule.
 //!
-//! Framing (`flight-protocol.md` section 1): one message per UDP datagram, a 16-byte header
+//! Framing (docs/protocol.md §2): one message per UDP datagram, a 16-byte header
 //! (magic "WA", version 1, msg_type, seq, t_send_us), a payload whose length is fixed by the
 //! msg_type, and a CRC-32/ISO-HDLC trailer over header and payload. Every multi-byte field is
 //! little-endian; every real value is an IEEE-754 `f32`.
@@ -12,9 +12,7 @@
 //! per-sender, per-msg_type duplicate and reorder filter (`rx_stale`), [`TxSeq`] the sender's
 //! side of it.
 //!
-//! Touches [`crate::frames`] (a POSE as a kinematic state in the protocol frames) and the
-//! `crc32fast` crate. Sockets live in [`crate::fly::link`], modes in
-//! [`crate::fly::supervisor`].
+//! Sockets live in [`crate::fly::link`], modes in [`crate::fly::supervisor`].
 
 use std::fmt;
 use std::net::SocketAddr;
@@ -352,7 +350,7 @@ pub struct Pose {
     pub orientation_variance: [f32; 3],
 }
 
-/// Why a decoded POSE is invalid (`flight-protocol.md` section 3, plus this codec's frame and
+/// Why a decoded POSE is invalid (docs/protocol.md §3, plus this codec's frame and
 /// quaternion checks).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum PoseProblem {

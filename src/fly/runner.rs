@@ -1,5 +1,5 @@
 //! The flight loop of `wac fly`: POSE in, policy, MOTORS out, with the mode machine, every
-//! failsafe and the protocol's timing rules (`flight-protocol.md` sections 3-5).
+//! failsafe and the protocol's timing rules (docs/protocol.md §6, §9).
 //!
 //! One thread, one UDP socket ([`Link`]). Each [`Runner::turn`]:
 //!
@@ -29,9 +29,6 @@
 //! [`Runner::run`] loops until told to stop, then sends a final non-ENGAGED MOTORS (an
 //! ENGAGED vehicle is released: IDLE, so the flight controller holds position), logs the stop
 //! and finishes the log.
-//!
-//! Touches [`crate::fly::link`], [`crate::fly::supervisor`], [`crate::fly::flight_log`],
-//! [`crate::frames`], [`crate::policy`] and [`crate::config`] (`[fly]`, `[task]`, `[airframe]`).
 
 use std::net::SocketAddr;
 use std::path::PathBuf;

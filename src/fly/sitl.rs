@@ -1,4 +1,4 @@
-//! `wac sitl`: the simulated vehicle of WACL v1 (`flight-protocol.md` section 6).
+//! `wac sitl`: the simulated vehicle of WACL v1 (docs/protocol.md §10).
 //!
 //! * [`SimVehicle`] is the vehicle without sockets: the training simulator
 //!   ([`crate::sim::Quadrotor`]), a ground, and an emulated flight controller whose own
@@ -25,10 +25,6 @@
 //! Frames: the POSE world is NED with its origin on the ground below the start point; the
 //! report's positions are offsets from the start point (x forward, y left, z up) and heights
 //! are above the ground.
-//!
-//! Touches [`crate::sim`], [`crate::pid`] (through [`crate::policy::PidPolicy`]),
-//! [`crate::frames`], [`crate::fly::link`], [`crate::fly::protocol`], [`crate::mcap_log`],
-//! [`crate::fly::flight_report`] and [`crate::config`] (`[sitl]`, `[task]`, `[airframe]`).
 
 use std::net::SocketAddr;
 use std::path::PathBuf;

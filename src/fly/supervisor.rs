@@ -1,5 +1,5 @@
 //! The mode machine of `wac fly`: modes, ENGAGE checks, every failsafe of WACL v1 and the
-//! output shaping, as pure logic (`flight-protocol.md` section 5).
+//! output shaping, as pure logic (docs/protocol.md §6).
 //!
 //! ```text
 //! IDLE --ENGAGE (checks pass)--> ENGAGED --RELEASE--> IDLE
@@ -16,9 +16,6 @@
 //! timeout is noticed without a pose arriving. Every method that can change the mode returns
 //! the [`Transition`], on which the runner sends MOTORS and STATUS at once. [`Cadence`] is the
 //! small timer for the periodic MOTORS repeat and STATUS.
-//!
-//! Touches [`crate::fly::protocol`] (messages, modes, reasons), [`crate::fly::link`] (the link
-//! counters for STATUS), [`crate::frames`] (tilt, motor map) and [`crate::config`] (`[fly]`).
 
 use crate::config::{Config, FlyConfig};
 use crate::error::Result;

@@ -3,8 +3,7 @@
 //! Per step k (from 1): `g <- g + wd p`; `m <- m + (1 - b1)(g - m)`; `v <- b2 v + (1 - b2) g^2`;
 //! `p <- p - (lr / (1 - b1^k)) m / (sqrt(v) / sqrt(1 - b2^k) + eps)`. The bias corrections are
 //! computed in f64 whatever the parameter type. The moments and the step count can be saved
-//! beside the weights ([`Adam::save_to`]) so training resumes exactly. Touches
-//! `nn::kernels` (internal) and [`crate::nn::store`].
+//! beside the weights ([`Adam::save_to`]) so training resumes exactly.
 
 use serde::{Deserialize, Serialize};
 

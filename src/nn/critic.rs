@@ -1,12 +1,12 @@
-//! The two-branch critic Q(s, a) of method.md section 2.2.
+//! The two-branch critic Q(s, a) of docs/method.md §2.2.
 //!
 //! `hs = act(Ws s + bs)`, `ha = act(Wa a + ba)`, `h = act(Wj [hs; ha] + bj)`, `q = Wo h + bo`,
-//! with one activation for the three hidden layers (method.md: tanh; the golden file: ReLU).
+//! with one activation for the three hidden layers (docs/method.md §2.2: tanh; the golden file:
+//! ReLU).
 //! The branch outputs are written into one stacked `[hs; ha]` buffer, so the joint layer is a
 //! single GEMM and no concatenation is copied. [`Critic::backward`] gives the gradient of any
 //! per-sample loss with respect to every parameter and, on request, to both inputs: dQ/da is
 //! what trains the actor. Parameters are one flat vector (ws, bs, wa, ba, wj, bj, wo, bo).
-//! Touches `nn::kernels` (internal) and [`crate::nn::store`] (files).
 
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -40,7 +40,7 @@ pub struct CriticSpec {
 }
 
 impl CriticSpec {
-    /// The method.md critic: branches of 64, joint 64, tanh.
+    /// The critic of docs/method.md §2.2: branches of 64, joint 64, tanh.
     pub fn method(obs_dim: usize, act_dim: usize) -> CriticSpec {
         CriticSpec {
             obs_dim,
@@ -201,9 +201,9 @@ impl<T: Float> Critic<T> {
         })
     }
 
-    /// method.md initialisation: U(+-1/sqrt(fan_in)) (the joint layer's fan-in is the sum of the
-    /// branch widths), the output layer by `output` (U(+-3e-3) in method.md). Draw order: ws, bs,
-    /// wa, ba, wj, bj, wo, bo.
+    /// docs/method.md §2.2 initialisation: U(+-1/sqrt(fan_in)) (the joint layer's fan-in is the
+    /// sum of the branch widths), the output layer by `output` (U(+-3e-3) in docs/method.md §2.2).
+    /// Draw order: ws, bs, wa, ba, wj, bj, wo, bo.
     pub fn init(spec: CriticSpec, output: OutputInit, rng: &mut Rng) -> Result<Self> {
         let mut c = Self::zeros(spec)?;
         for (s, init) in [

@@ -11,7 +11,7 @@
 //! the last place (worst relative error found 4.5e-16 in f64, 1.7e-7 in f32, against
 //! `f64::tanh`), and propagates NaN. The slice loops are compiled three times (baseline,
 //! AVX2, AVX-512F) and picked at run time, so the binary stays portable; no FMA is used, so
-//! all three give the same bits. Touches nothing else.
+//! all three give the same bits.
 
 use std::fmt::Debug;
 

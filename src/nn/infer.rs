@@ -5,7 +5,7 @@
 //! vectorises) and owns every buffer it needs. [`ActorInference`] wraps it with the task's
 //! fixed sizes: 16 observation values in, 4 normalised actions out. The watcher's gain net can
 //! use [`MlpInference`] directly. Results agree with the batch forward pass to rounding (the
-//! sums run in another order). Touches [`crate::nn::mlp`] and [`crate::task`] (sizes only).
+//! sums run in another order).
 
 use crate::error::{Error, Result};
 use crate::nn::Activation;

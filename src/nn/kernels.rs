@@ -5,7 +5,6 @@
 //! Layouts: parameters are flat vectors with each weight matrix row-major `[out][in]` (PyTorch's
 //! order, which is also the order on disk); batches are column-major with one sample per
 //! column. matrixmultiply takes any strides, so no transposed copy is ever made.
-//! Touches [`crate::nn::float`] only.
 
 use crate::nn::Activation;
 use crate::nn::float::Float;

@@ -1,5 +1,5 @@
 //! Multilayer perceptrons: the actor (16-64-64-64-4, tanh) and the watcher's gain net
-//! (16-32-32-32-7, tanh hidden, linear output), method.md section 2.2.
+//! (16-32-32-32-7, tanh hidden, linear output), docs/method.md §2.2.
 //!
 //! An [`Mlp`] is a list of dense layers `y = act(W x + b)` with its parameters in one flat
 //! vector (each weight row-major `[out][in]`, then its bias), so that Adam, target copies and
@@ -7,7 +7,7 @@
 //! keeps every layer's output in an [`MlpTape`]; [`Mlp::backward`] turns an upstream gradient
 //! into weight, bias and input gradients. Initialisation draws from a passed-in
 //! [`crate::seeding::Rng`]. Copies, soft updates, saving and loading come from
-//! [`Network`]. Touches `nn::kernels` (internal) and [`crate::nn::store`] (files).
+//! [`Network`].
 
 use nalgebra::DMatrix;
 use rand::RngExt;
@@ -58,7 +58,7 @@ impl MlpSpec {
         MlpSpec { sizes, activations }
     }
 
-    /// The method.md actor: `obs -> 64 -> 64 -> 64 -> act`, tanh everywhere.
+    /// The actor of docs/method.md §2.2: `obs -> 64 -> 64 -> 64 -> act`, tanh everywhere.
     pub fn actor(obs_dim: usize, act_dim: usize) -> MlpSpec {
         Self::stack(
             obs_dim,
@@ -69,7 +69,8 @@ impl MlpSpec {
         )
     }
 
-    /// The method.md watcher gain net: `obs -> 32 -> 32 -> 32 -> gains`, tanh hidden, linear out.
+    /// The watcher gain net of docs/method.md §5.3: `obs -> 32 -> 32 -> 32 -> gains`, tanh
+    /// hidden, linear out.
     pub fn gain_net(obs_dim: usize, gains: usize) -> MlpSpec {
         Self::stack(
             obs_dim,
@@ -168,8 +169,8 @@ impl<T: Float> Mlp<T> {
         }
     }
 
-    /// method.md initialisation: every weight and bias U(+-1/sqrt(fan_in)), except the output
-    /// layer, set by `output`. Draws layer by layer, weights in `[out][in]` order, then biases.
+    /// docs/method.md §2.2 initialisation: every weight and bias U(+-1/sqrt(fan_in)), except the
+    /// output layer, set by `output`. Draws layer by layer, weights in `[out][in]` order, then biases.
     pub fn init(spec: MlpSpec, output: OutputInit, rng: &mut Rng) -> Self {
         let mut net = Self::zeros(spec);
         let last = net.layers.len() - 1;

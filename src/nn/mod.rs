@@ -1,4 +1,4 @@
-//! Hand-written neural networks (method.md section 2.2): dense layers, MLPs, the two-branch
+//! Hand-written neural networks (docs/method.md §2.2): dense layers, MLPs, the two-branch
 //! critic, backpropagation, Adam, target-network updates, weights on disk, and allocation-free
 //! single-sample inference.
 //!
@@ -13,8 +13,6 @@
 //! Batches hold one sample per column (`DMatrix`, features x n); parameters are flat vectors
 //! with weights row-major `[out][in]` as in PyTorch. Training runs in [`Real`] (chosen by
 //! measurement, see BENCHMARKS.md); the golden tests run the same code in f64.
-//! Touches [`crate::seeding`] (initialisation), [`crate::task`] (the actor's sizes) and the
-//! file system (through [`store`]).
 
 pub mod adam;
 pub mod critic;
@@ -87,8 +85,8 @@ impl Activation {
 pub enum OutputInit {
     /// U(+-1/sqrt(fan_in)), like the hidden layers.
     FanIn,
-    /// U(+-limit) for weights and biases (method.md: 3e-3 for the actor and the critic).
+    /// U(+-limit) for weights and biases (docs/method.md §2.2: 3e-3 for the actor and the critic).
     Uniform(f64),
-    /// All zeros (method.md: the watcher's gain net, so it starts at the nominal gains).
+    /// All zeros (docs/method.md §5.3: the watcher's gain net, so it starts at the nominal gains).
     Zeros,
 }

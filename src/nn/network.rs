@@ -8,8 +8,6 @@
 //! one, and loading into an existing one after checking that the stored architecture is the
 //! same. [`crate::nn::Mlp`] and [`crate::nn::Critic`] implement it; a twin critic (TD3) is two
 //! [`crate::nn::Critic`]s and needs nothing new.
-//!
-//! Touches [`crate::nn::store`] and `nn::kernels` (the soft update).
 
 use std::fmt::Debug;
 

@@ -15,7 +15,7 @@
 //! A file edited in Python must drop the `crc32` entry (it is checked only when present).
 //!
 //! Every failure (missing, truncated, corrupt or mismatched file) is a one-line
-//! [`Error::Model`] or [`Error::Io`], never a panic. Touches the file system only.
+//! [`Error::Model`] or [`Error::Io`], never a panic.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs;

@@ -1,4 +1,4 @@
-//! The actor-critic update shared by QAC, DDPG and WAC (method.md sections 3-5).
+//! The actor-critic update shared by QAC, DDPG and WAC (docs/method.md §3-§5).
 //!
 //! [`ActorCritic`] holds the actor, the critic, optional target copies of both, their two Adam
 //! states and every workspace an update needs, sized for the batch, so steady-state updates
@@ -8,7 +8,7 @@
 //!    target networks (DDPG, WAC) or the online ones (QAC);
 //! 2. [`ActorCritic::critic_step`]: one Adam step on mean (Q(s, a) - y)^2;
 //! 3. [`ActorCritic::actor_step`]: one Adam step on -mean Q(s, mu(s)) through the just-updated
-//!    critic, plus the optional behaviour-cloning term of method.md section 5.5;
+//!    critic, plus the optional behaviour-cloning term of docs/method.md §5.5;
 //! 4. [`ActorCritic::soft_update`]: t <- tau online + (1 - tau) t for both targets.
 //!
 //! The learners (`rl/qac.rs`, `rl/ddpg.rs`, `rl/wac.rs`) call these pieces in that order, each
@@ -16,7 +16,7 @@
 //! benchmark measures is the learners' own update. For the watcher's optional fine-tuning,
 //! [`ActorCritic::critic_action_grad`] gives dQ/da on any batch without touching the critic, and
 //! [`MlpLearner`] is a network with its own Adam state, tape and gradient buffer.
-//! A [`Minibatch`] holds samples as matrix columns. Touches [`crate::nn`] only.
+//! A [`Minibatch`] holds samples as matrix columns.
 
 use nalgebra::DMatrix;
 
@@ -69,7 +69,7 @@ impl<T: Float> Minibatch<T> {
     }
 }
 
-/// The optional behaviour-cloning term of the actor loss (method.md section 5.5):
+/// The optional behaviour-cloning term of the actor loss (docs/method.md §5.5):
 /// `weight * mean_i[lambda_i |mu(s_i) - a_W,i|^2]`, using the batch's `lambda` and `a_w`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BcTerm {
@@ -347,7 +347,7 @@ impl<T: Float> ActorCritic<T> {
     }
 
     /// dQ(s_i, a_i)/da_i for every sample (act_dim x n) with the online critic, and mean Q;
-    /// the critic is not changed. For the watcher's fine-tuning (method.md section 5.3).
+    /// the critic is not changed. For the watcher's fine-tuning (docs/method.md §5.3).
     pub fn critic_action_grad(&mut self, s: &DMatrix<T>, a: &DMatrix<T>) -> (f64, &DMatrix<T>) {
         let n = s.ncols();
         self.ws.ensure(n);
@@ -406,7 +406,7 @@ impl<T: Float> ActorCritic<T> {
 }
 
 /// An MLP with its own Adam state, tape and gradient buffer: forward a batch, then backward an
-/// upstream gradient and step. For the watcher's gain net (method.md section 5.3).
+/// upstream gradient and step. For the watcher's gain net (docs/method.md §5.3).
 #[derive(Clone, Debug)]
 pub struct MlpLearner<T> {
     /// The network.

@@ -1,10 +1,8 @@
-//! DDPG (Lillicrap et al. 2015; PARL's quadrotor baseline): method.md section 4.
+//! DDPG (Lillicrap et al. 2015; PARL's quadrotor baseline): docs/method.md §4.
 //!
 //! Target actor and critic start as hard copies; the TD target uses them; after every critic
 //! and actor step both targets move by a soft update. `wac.rs` is this file plus the watcher
 //! and the blend.
-//!
-//! Touches [`crate::rl::learner`] (shared parts) and [`crate::rl::replay`].
 
 use crate::config::{Algo, Config};
 use crate::error::Result;

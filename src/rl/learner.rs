@@ -1,8 +1,6 @@
 //! What the training loop asks of a learner ([`Learner`]), and the parts the three learners
 //! share ([`Shared`]): the actor-critic with its optimisers, the exploration noise, the
 //! minibatch, and the deterministic actor for acting one step at a time.
-//!
-//! Touches [`crate::nn`], [`crate::rl::ac`], [`crate::rl::noise`], [`crate::rl::replay`].
 
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -161,8 +159,8 @@ pub struct Shared {
 }
 
 impl Shared {
-    /// Build the networks from `rng` (method.md initialisation: U(+-1/sqrt(fan_in)), output
-    /// layers U(+-3e-3)); `targets` adds hard-copied target networks.
+    /// Build the networks from `rng` (docs/method.md §2.2 initialisation: U(+-1/sqrt(fan_in)),
+    /// output layers U(+-3e-3)); `targets` adds hard-copied target networks.
     pub fn new(config: &Config, targets: bool, rng: &mut Rng) -> Result<Shared> {
         let t = &config.train;
         let actor = Mlp::init(actor_spec(config), OutputInit::Uniform(3e-3), rng);

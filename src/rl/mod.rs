@@ -1,7 +1,5 @@
-//! Learning: the actor-critic update shared by QAC, DDPG and WAC (method.md sections 3-5),
+//! Learning: the actor-critic update shared by QAC, DDPG and WAC (docs/method.md §3-§5),
 //! replay, noise, the blend schedule, the watcher, and the three learners.
-//!
-//! Touches [`crate::nn`] (networks), [`crate::pid`] and [`crate::task`].
 
 pub mod ac;
 pub mod ddpg;

@@ -1,12 +1,10 @@
 //! Exploration noise in normalised action units: Ornstein-Uhlenbeck and Gaussian.
 //!
-//! One independent process per motor. OU follows method.md section 2.4:
+//! One independent process per motor. OU follows docs/method.md §2.4:
 //! n <- n + theta (mu - n) dt + sigma sqrt(dt) eps, with dt in env steps (1 by default, so the
 //! correlation time is 1/theta steps, about 6.7). The noise is reset to mu at every episode
 //! start. An optional linear decay scales sigma from 1 to `sigma_final_fraction` over
 //! `decay_steps` global steps. The state is plain data so checkpoints can carry it.
-//!
-//! Touches [`crate::config::NoiseConfig`] and [`crate::seeding`].
 
 use rand::RngExt;
 use rand_distr::StandardNormal;

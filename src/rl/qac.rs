@@ -1,9 +1,7 @@
-//! QAC: actor-critic on the action value Q, without target networks (method.md section 3).
+//! QAC: actor-critic on the action value Q, without target networks (docs/method.md §3).
 //!
 //! DDPG minus its two backup networks: the TD target uses the current online actor and critic.
 //! Read it beside `ddpg.rs`: the only differences are `targets = false` and no soft update.
-//!
-//! Touches [`crate::rl::learner`] (shared parts) and [`crate::rl::replay`].
 
 use crate::config::{Algo, Config};
 use crate::error::Result;

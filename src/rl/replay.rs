@@ -2,13 +2,11 @@
 //!
 //! Each transition stores (s, a_executed, reward_scaled, s', terminated, truncated) and, for
 //! WAC, the blend weight lambda, the watcher's action a_W and its integrator state before the
-//! step (method.md sections 2.3 and 5.5). Terminated and truncated are kept apart, so a
+//! step (docs/method.md §2.3, §5.5). Terminated and truncated are kept apart, so a
 //! time-limit cut still bootstraps unless `timeout_is_terminal` asks for PARL's behaviour.
 //! Storage is flat vectors of the training float type, grown as transitions arrive (a short run
 //! does not reserve the whole capacity); sampling writes straight into a preallocated
 //! [`Minibatch`] and allocates nothing.
-//!
-//! Touches [`crate::nn`] (the float type, [`TensorSet`] for saving) and [`crate::rl::ac`].
 
 use rand::RngExt;
 

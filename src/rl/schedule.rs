@@ -2,10 +2,8 @@
 //!
 //! g(k) falls over training (k = global env steps, warm-up included) and is cut to zero at the
 //! withdrawal step K_w, after which the watcher is not evaluated at all; h(t) falls within an
-//! episode (t = step index in the episode, 0..T-1). Shapes are config switches (method.md
-//! section 5.4): linear or exponential for both, or none within the episode (an ablation).
-//!
-//! Touches [`crate::config::WacConfig`] only.
+//! episode (t = step index in the episode, 0..T-1). Shapes are config switches (docs/method.md
+//! §5.4): linear or exponential for both, or none within the episode (an ablation).
 
 use crate::config::{Decay, WacConfig};
 

@@ -1,4 +1,5 @@
-//! WAC, watcher-actor-critic: DDPG plus the PID watcher and the scheduled blend (method.md 5).
+//! WAC, watcher-actor-critic: DDPG plus the PID watcher and the scheduled blend
+//! (docs/method.md §5).
 //!
 //! Read it beside `ddpg.rs`. What changes is how actions are chosen while the watcher is
 //! active: lambda = lambda0 g(k) h(t) (formula 12), the executed action is
@@ -6,9 +7,6 @@
 //! replay stores. Learning is DDPG's, plus two optional terms: behaviour cloning towards the
 //! watcher (weighted by the stored lambda) and online fine-tuning of the watcher's gain net.
 //! From the withdrawal step on (or after an early withdrawal), WAC is DDPG exactly.
-//!
-//! Touches [`crate::rl::learner`], [`crate::rl::watcher`], [`crate::rl::schedule`] and
-//! [`crate::rl::replay`].
 
 use crate::config::{Algo, Config};
 use crate::error::Result;

@@ -1,13 +1,10 @@
-//! The watcher (method.md section 5.1-5.3): the cascaded PID with gains from a gain network.
+//! The watcher (docs/method.md §5.1-§5.3): the cascaded PID with gains from a gain network.
 //!
 //! The gain net G(s) (16 -> 32 -> 32 -> 32 -> 7, tanh hidden layers, zero-initialised linear
 //! output layer) gives multipliers m_j = 1 + r tanh(o_j) in (1 - r, 1 + r) around the nominal gains, so at the start
 //! of training the watcher *is* the nominal PID, exactly. With `gain_net = false` the gains stay
 //! nominal (an ablation). Optional online fine-tuning minimises -mean Q(s, a_W(s, I; K(s))) over
 //! a replay batch, back through the critic's dQ/da, the PID's d(volts)/d(gains) and the gain net.
-//!
-//! Touches [`crate::pid`] (the controller), [`crate::nn`] (the gain net), [`crate::rl::ac`]
-//! (the critic's action gradient) and [`crate::task`] (the action map).
 
 use nalgebra::DMatrix;
 

@@ -11,8 +11,6 @@
 //! * `replay.safetensors` (optional): the replay buffer, for an exact resumption.
 //!
 //! A run folder keeps two, `checkpoints/latest` and `checkpoints/best` ([`super::RunFolder`]).
-//!
-//! Touches [`crate::nn::TensorSet`], [`crate::fsio`], [`crate::rl`] and [`crate::config`].
 
 use std::path::{Path, PathBuf};
 

@@ -8,8 +8,6 @@
 //! error naming the file and every missing column. Columns marked optional
 //! ([`Column::optional`]) may be missing (files written by hand or by tools need only the
 //! columns the readers use); they read as `None`.
-//!
-//! Touches [`crate::fsio`] (the logs, the atomic rewrite on resume).
 
 use std::collections::HashMap;
 use std::fmt::Write as _;

@@ -18,9 +18,6 @@
 //! ([`rows`]) name their columns once, for the writer and for the readers (`wac report`,
 //! `wac experiment --merge`), over the typed CSV layer of [`csv`]. [`summary`] owns
 //! `summary.json` and [`checkpoint`] the checkpoint folders.
-//!
-//! Touches [`crate::config`], [`crate::fsio`], and through [`checkpoint`] the networks, the
-//! learners' episode state and the policies.
 
 pub mod checkpoint;
 pub mod csv;

@@ -1,8 +1,6 @@
 //! The rows of the run folder's CSV files: `episodes.csv` ([`EpisodeRow`]), `evals.csv`
 //! ([`EvalRow`]), `learn.csv` ([`LearnRow`]) and `timing.csv` ([`TimingRow`]). Each names its
 //! columns once and writes and reads them (see [`super::csv`]).
-//!
-//! Touches [`crate::pid`] (the names of the gain multipliers in `learn.csv`).
 
 use serde::{Deserialize, Serialize};
 

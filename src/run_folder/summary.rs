@@ -4,8 +4,6 @@
 //! The file names its format and version (`format`, `version`); a file without them is
 //! version 1 (written before they were added, the same layout). A reader of another version
 //! says so in one line.
-//!
-//! Touches [`crate::fsio`] and [`super::checkpoint`] (the best score, the first success).
 
 use std::path::Path;
 

@@ -15,9 +15,6 @@
 //! replay buffer, flush every file and return; `--resume` continues from it exactly. A
 //! non-finite loss or action stops the run with an error saying where, keeping the last good
 //! checkpoint. The files are [`crate::run_folder`]'s.
-//!
-//! Touches [`crate::rl`] (learners, replay), [`crate::task`], [`crate::eval`] (hover success),
-//! [`crate::run_folder`], [`crate::signals`] and [`crate::seeding`].
 
 pub mod progress;
 

@@ -1,7 +1,5 @@
 //! Progress you can watch: a progress bar on a terminal, plain periodic lines otherwise, or
 //! nothing with `--quiet`.
-//!
-//! Touches nothing but the terminal (indicatif).
 
 use std::io::IsTerminal;
 use std::time::Instant;

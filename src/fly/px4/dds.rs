@@ -17,8 +17,6 @@
 //!   PX4 message type on a topic of another name (a missing `_v1`, another namespace), one of
 //!   the link's topics with another type, or a reliable reader of a topic the link writes
 //!   best effort (it never matches).
-//!
-//! Touches `rustdds` and [`crate::fly::px4::msgs`].
 
 use std::marker::PhantomData;
 use std::net::IpAddr;

@@ -28,8 +28,6 @@
 //! The runner turns [`Event`]s into mode changes: [`Event::Offboard`] lets the supervisor
 //! ENGAGE, [`Event::Aborted`] refuses the pending ENGAGE, [`Event::TookOver`] ends an
 //! engagement that PX4 (a pilot, or PX4's own failsafe) ended.
-//!
-//! Touches [`crate::fly::px4::msgs`] only.
 
 use crate::fly::px4::msgs::{
     ARMING_STATE_ARMED, ARMING_STATE_DISARMED, FORCE_DISARM_MAGIC, MAIN_MODE_AUTO,

@@ -12,8 +12,6 @@
 //! bytes after the 4-byte encapsulation header); a fixed array aligns like its element and
 //! holds its elements back to back; no padding after the last field. `bool`, `char`, `uint8`
 //! and `int8` are one byte. Lines holding `=` are constants, `#` starts a comment.
-//!
-//! Touches nothing but `std`.
 
 /// The PX4 release whose message definitions are pinned (PX4/px4_msgs branch `release/1.16`).
 pub const PX4_RELEASE: &str = "1.16";

@@ -21,10 +21,6 @@
 //! [`pose_of`] turns a VehicleOdometry into the flight loop's pose: NaN is invalid, a body
 //! velocity is rotated into the pose frame, `timestamp_sample` is the sample time and
 //! `reset_counter` the estimator's reset counter.
-//!
-//! Touches [`crate::fly::px4::dds`], [`crate::fly::px4::msgs`],
-//! [`crate::fly::px4::handshake`], [`crate::fly::protocol`] (the pose type) and
-//! [`crate::fly::clock`].
 
 use std::io;
 use std::os::fd::{AsRawFd, RawFd};

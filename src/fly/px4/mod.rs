@@ -13,9 +13,6 @@
 //! from [`link::Px4Link`] instead of UDP and hands its motor commands to it, and turns the
 //! handshake's events into mode changes. The link, its handshake table and the set-up on a
 //! real vehicle are in `docs/px4.md`.
-//!
-//! Touches [`crate::fly`] (the flight loop it serves), [`crate::config`] (`[px4]`) and
-//! `rustdds` (the DDS participant).
 
 pub mod dds;
 pub mod handshake;

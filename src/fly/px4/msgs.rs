@@ -21,8 +21,6 @@
 //! Every `timestamp*` field on the DDS side is the companion's UNIX-epoch time in
 //! microseconds (the agent's time sync converts to and from PX4's boot time); 0 means "now"
 //! to PX4. NaN is carried bit for bit both ways.
-//!
-//! Touches nothing but `std`.
 
 use std::fmt;
 

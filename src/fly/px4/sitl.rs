@@ -25,9 +25,6 @@
 //! UNIX-epoch stamps), VehicleStatus at 5 Hz and on every change, and the `[sitl]` faults that
 //! apply to this link: pose faults, vehicle faults, and drops and delays of the odometry (the
 //! WACL-only duplicate, reorder and corrupt rates are refused at start).
-//!
-//! Touches [`crate::fly::sitl`] (the simulated vehicle, its faults, log and report),
-//! [`crate::fly::px4::dds`] and [`crate::fly::px4::msgs`].
 
 use std::time::Duration;
 
