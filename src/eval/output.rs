@@ -378,6 +378,63 @@ fn onset_lines(report: &EvalReport) -> Vec<RefLine> {
     lines
 }
 
+/// The two panels of a hover report's `trajectory.svg`, shared by `wac eval` and the flight
+/// report ([`crate::fly::flight_report`]): the top view (x, y; equal aspect; a reference point
+/// at the origin) and the side view (x, height; the target height and the band).
+pub struct TrajectoryViews<'a> {
+    /// Title of the top view.
+    pub top_title: &'a str,
+    /// Label of the top view's point at (0, 0): what the offsets are measured from.
+    pub origin: &'a str,
+    /// Target height, m.
+    pub target: f64,
+    /// Half-width of the height band, m.
+    pub band: f64,
+    /// Mark the first trajectory's start (x 0, its first height) in the side view.
+    pub mark_start: bool,
+}
+
+impl TrajectoryViews<'_> {
+    /// The top and the side view of `trajs`, one series per (name, trajectory).
+    pub fn panels(&self, trajs: &[(&str, &Trajectory)]) -> [Panel; 2] {
+        let top = LineChart {
+            title: self.top_title.into(),
+            x_label: "x (m)".into(),
+            y_label: "y (m)".into(),
+            series: series_of(trajs, |s| (s.pos[0], s.pos[1])),
+            ref_points: vec![RefPoint {
+                x: 0.0,
+                y: 0.0,
+                label: self.origin.into(),
+            }],
+            equal_aspect: true,
+            ..LineChart::default()
+        };
+        let start = trajs
+            .first()
+            .filter(|_| self.mark_start)
+            .map(|(_, t)| RefPoint {
+                x: 0.0,
+                y: t.samples.first().map_or(self.target, |s| s.height),
+                label: "start".into(),
+            });
+        let side = LineChart {
+            title: "Side view".into(),
+            x_label: "x (m)".into(),
+            y_label: "height (m)".into(),
+            series: series_of(trajs, |s| (s.pos[0], s.height)),
+            ref_lines: vec![
+                RefLine::y(self.target, "target"),
+                RefLine::y(self.target + self.band, "band"),
+                RefLine::y(self.target - self.band, "band"),
+            ],
+            ref_points: start.into_iter().collect(),
+            ..LineChart::default()
+        };
+        [Panel::Line(top), Panel::Line(side)]
+    }
+}
+
 /// Every figure of the report: (file name, SVG text).
 pub fn figures(report: &EvalReport) -> Vec<(String, String)> {
     let trajs = figure_trajectories(report);
@@ -387,11 +444,6 @@ pub fn figures(report: &EvalReport) -> Vec<(String, String)> {
     let ep = report.figure_episode;
     let target = report.target_height;
     let band = report.hover_rule.band;
-    let start = || RefPoint {
-        x: 0.0,
-        y: 0.0,
-        label: "start".into(),
-    };
     let onset = onset_lines(report);
     let time_chart = |title: &str, y_label: &str, series: Vec<Series>, refs: Vec<RefLine>| {
         let mut ref_lines = refs;
@@ -407,38 +459,19 @@ pub fn figures(report: &EvalReport) -> Vec<(String, String)> {
     };
     let mut out = Vec::new();
 
-    let top = LineChart {
-        title: "Top view".into(),
-        x_label: "x (m)".into(),
-        y_label: "y (m)".into(),
-        series: series_of(&trajs, |s| (s.pos[0], s.pos[1])),
-        ref_points: vec![start()],
-        equal_aspect: true,
-        ..LineChart::default()
-    };
-    let side = LineChart {
-        title: "Side view".into(),
-        x_label: "x (m)".into(),
-        y_label: "height (m)".into(),
-        series: series_of(&trajs, |s| (s.pos[0], s.height)),
-        ref_lines: vec![
-            RefLine::y(target, "target"),
-            RefLine::y(target + band, "band"),
-            RefLine::y(target - band, "band"),
-        ],
-        ref_points: vec![RefPoint {
-            x: 0.0,
-            y: trajs[0].1.samples.first().map_or(target, |s| s.height),
-            label: "start".into(),
-        }],
-        ..LineChart::default()
+    let views = TrajectoryViews {
+        top_title: "Top view",
+        origin: "start",
+        target,
+        band,
+        mark_start: true,
     };
     out.push((
         "trajectory.svg".to_string(),
         Figure::new(
             format!("Hover trajectory, episode {ep}"),
             2,
-            vec![Panel::Line(top), Panel::Line(side)],
+            views.panels(&trajs).into(),
         ),
     ));
 

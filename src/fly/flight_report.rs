@@ -29,9 +29,10 @@ use crate::error::{Error, Result};
 use crate::eval::metrics::{
     HoverCriterion, HoverMetrics, Recovery, RecoveryCriterion, hover_metrics, recovery,
 };
+use crate::eval::output::TrajectoryViews;
 use crate::eval::{Sample, Trajectory};
 use crate::fsio::{write_atomic_str, write_json};
-use crate::plot::{self, Figure, LineChart, Panel, RefLine, RefPoint, Series};
+use crate::plot::{self, Figure, LineChart, Panel, RefLine, Series};
 
 /// Something that happened during the flight.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -375,36 +376,12 @@ impl FlightReport {
                 ..LineChart::default()
             })
         };
-        let top = LineChart {
-            title: "Top view (offset from the target)".into(),
-            x_label: "x (m)".into(),
-            y_label: "y (m)".into(),
-            series: vec![Series::new(
-                "vehicle",
-                s.iter().map(|x| (x.pos[0], x.pos[1])).collect(),
-            )],
-            ref_points: vec![RefPoint {
-                x: 0.0,
-                y: 0.0,
-                label: "target".into(),
-            }],
-            equal_aspect: true,
-            ..LineChart::default()
-        };
-        let side = LineChart {
-            title: "Side view".into(),
-            x_label: "x (m)".into(),
-            y_label: "height (m)".into(),
-            series: vec![Series::new(
-                "vehicle",
-                s.iter().map(|x| (x.pos[0], x.height)).collect(),
-            )],
-            ref_lines: vec![
-                RefLine::y(target, "target"),
-                RefLine::y(target + band, "band"),
-                RefLine::y(target - band, "band"),
-            ],
-            ..LineChart::default()
+        let views = TrajectoryViews {
+            top_title: "Top view (offset from the target)",
+            origin: "target",
+            target,
+            band,
+            mark_start: false,
         };
         let deg = |r: f64| r.to_degrees();
         vec![
@@ -413,7 +390,7 @@ impl FlightReport {
                 Figure::new(
                     "Hover trajectory",
                     2,
-                    vec![Panel::Line(top), Panel::Line(side)],
+                    views.panels(&[("vehicle", &self.trajectory)]).into(),
                 ),
             ),
             (
