@@ -1,13 +1,7 @@
 //! `wac eval` through the binary: arguments, exit codes, output files.
 
-use std::process::Command;
-
-fn wac(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_wac"))
-        .args(args)
-        .output()
-        .expect("the wac binary runs")
-}
+mod common;
+use common::{ok, wac};
 
 #[test]
 fn eval_flies_the_pid_and_writes_the_report() {
@@ -27,12 +21,7 @@ fn eval_flies_the_pid_and_writes_the_report() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let stdout = ok(&o);
     assert!(
         stdout.contains("scenario impulse, 2 episodes x 400 steps"),
         "{stdout}"

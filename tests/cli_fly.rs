@@ -2,27 +2,15 @@
 //! codes, SIGTERM (a final non-ENGAGED MOTORS, a finished log), the demo's files.
 
 use std::net::{SocketAddr, UdpSocket};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use wac::fly::protocol::{MAX_DATAGRAM_LEN, Message, Mode, Motors, Pose, decode, encode};
 
-fn wac(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_wac"))
-        .args(args)
-        .output()
-        .expect("the wac binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+mod common;
+use common::{text, wac};
 
 /// A free UDP port on 127.0.0.1 (bound and released).
 fn free_addr() -> SocketAddr {
@@ -99,7 +87,7 @@ fn fly_engaged_by_wac_cmd_then_sigterm_releases_and_finishes_the_log() {
     let veh = UdpSocket::bind("127.0.0.1:0").unwrap();
     let veh_addr = veh.local_addr().unwrap();
     let fly = free_addr();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_wac"))
+    let mut child = common::command()
         .args([
             "fly",
             "--controller",
@@ -158,7 +146,7 @@ fn cmd_exit_codes_refused_and_no_reply() {
 
     // wac fly without a vehicle: ENGAGE is refused (exit 1), KILL is done (exit 0).
     let fly = free_addr();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_wac"))
+    let mut child = common::command()
         .args([
             "fly",
             "--controller",

@@ -1,13 +1,7 @@
 //! `wac report` through the binary.
 
-use std::process::Command;
-
-fn wac(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_wac"))
-        .args(args)
-        .output()
-        .expect("the wac binary runs")
-}
+mod common;
+use common::{ok, wac};
 
 #[test]
 fn report_summarises_a_run_folder() {
@@ -33,12 +27,7 @@ fn report_summarises_a_run_folder() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let stdout = ok(&o);
     let row = stdout.lines().nth(2).unwrap();
     assert!(
         row.starts_with("ddpg-s2-test") && row.contains("1000"),

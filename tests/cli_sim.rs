@@ -2,11 +2,8 @@
 //! recording, exact start states, and one-line errors for malformed input.
 
 use std::path::PathBuf;
-use std::process::Command;
-
-fn wac() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_wac"))
-}
+mod common;
+use common::command as wac;
 
 fn fixtures() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures/rlschool")

@@ -5,14 +5,10 @@
 //! completes.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
 
 use serde_json::Value;
-
-fn wac_bin() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_wac"))
-}
 
 /// Tiny training and evaluation budgets (an overlay; `[experiment]` is added per test).
 const TINY: &str = r#"
@@ -34,19 +30,8 @@ success_fraction = 0.0   # hover success = no crash, so some seeds reach it in 2
 mcap_episodes = 0
 "#;
 
-fn wac(args: &[&str]) -> Output {
-    Command::new(wac_bin()).args(args).output().unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
+mod common;
+use common::{ok, wac};
 
 fn json(path: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -433,7 +418,7 @@ fn ctrl_c_writes_a_partial_summary_and_resume_completes_it() {
     .replace("eval_every = 500", "eval_every = 100000000");
     std::fs::write(&file, text).unwrap();
     let dir = root.join("exp");
-    let child = Command::new(wac_bin())
+    let child = common::command()
         .args(["experiment", p(&file), "--out", p(&dir)])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())

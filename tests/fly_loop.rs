@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 use wac::config::Config;
 use wac::fly::clock::Clock;
 use wac::fly::cmd::{self, Verdict};
+use wac::fly::flight_log::TOPICS;
 use wac::fly::protocol::{
     Cmd, Command, Header, MAX_DATAGRAM_LEN, Message, Mode, Motors, Pose, Reason, Status,
     VALID_VELOCITY, decode, encode,
@@ -619,23 +620,17 @@ fn flight_log_holds_every_topic_and_the_mode_changes() {
     let s = h.finish();
     let log = s.log.expect("a log");
     assert_eq!(log.dropped, 0);
-    for topic in [
-        "/fly/info",
-        "/fly/pose",
-        "/fly/pose_ned",
-        "/fly/observation",
-        "/fly/policy",
-        "/fly/motors",
-        "/fly/timing",
-        "/fly/status",
-        "/fly/events",
-        "/fly/link",
-    ] {
+    // Every topic of the log's own list (docs/protocol.md §9 names them), and no other.
+    for topic in TOPICS {
         assert!(
             log.per_topic.get(topic).copied().unwrap_or(0) > 0,
             "{topic}: {log:?}"
         );
     }
+    assert!(
+        log.per_topic.keys().all(|t| TOPICS.contains(&t.as_str())),
+        "{log:?}"
+    );
     // The hover report of the logged flight.
     let r = wac::fly::flight_report::report_mcap(&path, &Config::embedded()).unwrap();
     assert!(r.from_engage);

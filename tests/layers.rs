@@ -37,15 +37,22 @@ fn layer_order(lib: &str) -> Vec<String> {
         if !in_list {
             continue;
         }
-        let mut rest = doc;
-        while let Some(i) = rest.find("[`") {
-            let after = &rest[i + 2..];
-            let Some(j) = after.find("`]") else { break };
-            order.push(after[..j].to_string());
-            rest = &after[j + 2..];
-        }
+        order.extend(between(doc, "[`", "`]"));
     }
     order
+}
+
+/// Every piece of `text` between an `open` and the next `close`, in order.
+fn between(text: &str, open: &str, close: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut rest = text;
+    while let Some(i) = rest.find(open) {
+        let after = &rest[i + open.len()..];
+        let Some(j) = after.find(close) else { break };
+        out.push(after[..j].to_string());
+        rest = &after[j + close.len()..];
+    }
+    out
 }
 
 /// The `pub mod NAME;` lines of `lib.rs`.
@@ -207,13 +214,7 @@ fn readme_layout(readme: &str) -> Vec<String> {
             continue;
         };
         let first = row.split('|').next().unwrap_or("");
-        let mut rest = first;
-        while let Some(i) = rest.find('`') {
-            let after = &rest[i + 1..];
-            let Some(j) = after.find('`') else { break };
-            names.push(after[..j].to_string());
-            rest = &after[j + 1..];
-        }
+        names.extend(between(first, "`", "`"));
     }
     names
 }

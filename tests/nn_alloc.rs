@@ -8,51 +8,20 @@
 //!   step makes at most one allocation per GEMM call (36), the same number every time, and
 //!   keeps none of them.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use wac::nn::{ActorInference, Mlp, MlpInference, MlpSpec, OutputInit};
 use wac::seeding;
 
 #[path = "common/learning.rs"]
 mod learning;
 
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-    static LIVE: Cell<isize> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; the counters are plain thread-local cells.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        LIVE.with(|c| c.set(c.get() + layout.size() as isize));
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        LIVE.with(|c| c.set(c.get() - layout.size() as isize));
-        // SAFETY: same contract as ours.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// (allocations, bytes still live) made by `f` on this thread.
-fn count<R>(f: impl FnOnce() -> R) -> (usize, isize, R) {
-    let (a0, l0) = (ALLOCS.with(Cell::get), LIVE.with(Cell::get));
-    let r = f();
-    (ALLOCS.with(Cell::get) - a0, LIVE.with(Cell::get) - l0, r)
-}
+#[path = "common/counting.rs"]
+mod counting;
+use counting::count;
 
 /// GEMM calls in one learning step: target (4 actor + 4 critic), critic step (4 forward + 6
 /// backward), actor step (4 + 4 forward, 3 critic backward to da, 7 actor backward). The same
 /// for QAC (online networks in the target), DDPG and WAC (the behaviour-cloning term adds none).
-const GEMMS_PER_UPDATE: usize = 36;
+const GEMMS_PER_UPDATE: u64 = 36;
 
 fn learn_allocations(algo: &str) {
     let (mut learner, replay, mut rng) = learning::learner(algo, 64);

@@ -11,7 +11,7 @@ use std::fs;
 use std::io::Read;
 use std::os::unix::fs::FileTypeExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -89,7 +89,7 @@ fn free_addr() -> String {
 
 /// Start `wac ARGS`, let it run `for_s`, then SIGTERM it and wait; returns its output.
 fn run_then_sigterm(args: &[String], for_s: f64) -> std::process::Output {
-    let child: Child = Command::new(env!("CARGO_BIN_EXE_wac"))
+    let child: Child = common::command()
         .args(args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

@@ -3,12 +3,25 @@
 
 use std::process::{Command, Output};
 
+/// The `wac` binary of this build, as a command to add arguments to.
+pub fn command() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_wac"))
+}
+
 /// Run the `wac` binary with `args` and wait for it.
 pub fn wac(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_wac"))
-        .args(args)
-        .output()
-        .expect("the wac binary runs")
+    command().args(args).output().expect("the wac binary runs")
+}
+
+/// The standard output of a run that must have succeeded (else fail with both streams).
+pub fn ok(o: &Output) -> String {
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    stdout
 }
 
 /// Standard output and standard error of a finished command, as text.
