@@ -77,6 +77,9 @@ pub struct TrainConfig {
     pub update_every: u64,
     /// Gradient updates per round.
     pub updates_per_round: u32,
+    /// The actor delay: the actor (and, with targets, the soft target update) steps once
+    /// every this many critic updates (TD3's policy delay; 1: after every critic update).
+    pub actor_every: u32,
     /// Treat the time limit as terminal in the TD target (PARL parity); default bootstraps.
     pub timeout_is_terminal: bool,
     /// Uniform-random actions during warm-up instead of the behaviour policy.
@@ -152,6 +155,12 @@ impl TrainConfig {
             "train.updates_per_round",
             self.updates_per_round,
             self.updates_per_round >= 1,
+            "must be at least 1",
+        );
+        v.check(
+            "train.actor_every",
+            self.actor_every,
+            self.actor_every >= 1,
             "must be at least 1",
         );
         v.check(

@@ -42,11 +42,14 @@ impl Learner for Ddpg {
         s.ac.td_target(&s.batch, s.gamma, true, &mut s.y);
         // ALGO: critic regression to y, then the actor through the updated critic
         let critic_loss = s.ac.critic_step(&s.batch, &s.y);
-        let actor_loss = s.ac.actor_step(&s.batch, None);
-        // ALGO: soft target update t <- tau online + (1 - tau) t
-        s.ac.soft_update(s.tau);
+        // ALGO: every `actor_every` critic updates (TD3's delay; 1: always): the actor, then
+        // the soft target update t <- tau online + (1 - tau) t
+        if s.actor_due() {
+            s.last_actor_loss = s.ac.actor_step(&s.batch, None);
+            s.ac.soft_update(s.tau);
+        }
         LearnStats {
-            update: s.stats(critic_loss, actor_loss),
+            update: s.stats(critic_loss, s.last_actor_loss),
             watcher_q: None,
         }
     }
@@ -96,5 +99,28 @@ mod tests {
         // The targets moved, and only part of the way.
         let t = d.s.ac.actor_target.as_ref().unwrap();
         assert!(t != &d.s.ac.actor && t.params() != ac.actor.params());
+    }
+
+    #[test]
+    fn the_actor_and_the_targets_step_every_actor_every_critic_updates() {
+        let c = config("ddpg", &["train.tau=0.1", "train.actor_every=3"]);
+        let mut d = Ddpg::new(&c, &mut seeding::stream(0, "init")).unwrap();
+        let replay = collect(&mut d, &c, 200);
+        let mut rng = seeding::stream(0, "learn");
+        for n in 1..=7u64 {
+            let (actor, critic) = (d.s.ac.actor.clone(), d.s.ac.critic.clone());
+            let target = d.s.ac.critic_target.clone();
+            let stats = d.learn(&replay, 200, &mut rng).update;
+            assert_ne!(d.s.ac.critic, critic, "the critic steps every time ({n})");
+            let due = n % 3 == 0;
+            assert_eq!(d.s.ac.actor != actor, due, "actor at update {n}");
+            assert_eq!(d.s.ac.critic_target != target, due, "targets at update {n}");
+            assert_eq!(stats.actor_loss, d.s.last_actor_loss);
+        }
+        assert_eq!(d.episode_state().critic_updates, 7);
+        // The counter is part of the checkpointed state, so a resume keeps the phase.
+        let mut e = Ddpg::new(&c, &mut seeding::stream(0, "init")).unwrap();
+        e.set_episode_state(&d.episode_state());
+        assert_eq!(e.s.critic_updates, 7);
     }
 }

@@ -66,6 +66,9 @@ pub struct EpisodeState {
     pub integ: [f64; 3],
     /// The watcher has been withdrawn early (WAC, performance trigger).
     pub withdrawn: bool,
+    /// Critic updates made so far: the counter of the actor delay (`train.actor_every`).
+    #[serde(default)]
+    pub critic_updates: u64,
 }
 
 /// A learner of the hover task: QAC, DDPG or WAC.
@@ -105,12 +108,14 @@ pub trait Learner: Send {
     fn episode_state(&self) -> EpisodeState {
         EpisodeState {
             noise: self.shared().noise.state,
+            critic_updates: self.shared().critic_updates,
             ..EpisodeState::default()
         }
     }
     /// Restore episode-scoped state from a checkpoint.
     fn set_episode_state(&mut self, s: &EpisodeState) {
         self.shared_mut().noise.state = s.noise;
+        self.shared_mut().critic_updates = s.critic_updates;
     }
 }
 
@@ -156,6 +161,12 @@ pub struct Shared {
     pub timeout_is_terminal: bool,
     /// TD targets of the minibatch.
     pub y: Vec<Real>,
+    /// The actor (and the soft target update) steps once every this many critic updates.
+    pub actor_every: u64,
+    /// Critic updates made so far (the actor delay's counter).
+    pub critic_updates: u64,
+    /// The actor loss of the latest actor step (reported on updates without one).
+    pub last_actor_loss: f64,
     one: DMatrix<Real>,
     tape: MlpTape<Real>,
 }
@@ -185,6 +196,9 @@ impl Shared {
             tau: t.tau,
             timeout_is_terminal: t.timeout_is_terminal,
             y: vec![0.0; t.batch_size],
+            actor_every: u64::from(t.actor_every),
+            critic_updates: 0,
+            last_actor_loss: 0.0,
             one: DMatrix::zeros(OBS_DIM, 1),
             tape,
         })
@@ -204,6 +218,13 @@ impl Shared {
         let mu = self.actor_action(obs);
         let n = self.noise.sample(k, rng);
         std::array::from_fn(|i| (mu[i] + n[i]).clamp(-1.0, 1.0))
+    }
+
+    /// Count one critic update; true when the actor (and the targets) step after it: the n-th
+    /// critic update (from 1) is followed by one when n is a multiple of `actor_every`.
+    pub fn actor_due(&mut self) -> bool {
+        self.critic_updates += 1;
+        self.critic_updates.is_multiple_of(self.actor_every)
     }
 
     /// The statistics of the update just made, given its two losses.

@@ -41,9 +41,12 @@ impl Learner for Qac {
         s.ac.td_target(&s.batch, s.gamma, false, &mut s.y);
         // ALGO: critic regression to y, then the actor through the updated critic
         let critic_loss = s.ac.critic_step(&s.batch, &s.y);
-        let actor_loss = s.ac.actor_step(&s.batch, None);
+        // ALGO: the actor every `actor_every` critic updates (TD3's delay; 1: always)
+        if s.actor_due() {
+            s.last_actor_loss = s.ac.actor_step(&s.batch, None);
+        }
         LearnStats {
-            update: s.stats(critic_loss, actor_loss),
+            update: s.stats(critic_loss, s.last_actor_loss),
             watcher_q: None,
         }
     }

@@ -106,9 +106,12 @@ impl Learner for Wac {
         let bc = (self.bc_weight > 0.0).then_some(BcTerm {
             weight: self.bc_weight,
         });
-        let actor_loss = s.ac.actor_step(&s.batch, bc);
-        // ALGO: soft target update t <- tau online + (1 - tau) t
-        s.ac.soft_update(s.tau);
+        // ALGO: every `actor_every` critic updates (TD3's delay; 1: always): the actor, then
+        // the soft target update t <- tau online + (1 - tau) t
+        if s.actor_due() {
+            s.last_actor_loss = s.ac.actor_step(&s.batch, bc);
+            s.ac.soft_update(s.tau);
+        }
         // WAC (optional): fine-tune the gain net through the critic while the watcher acts
         let watcher_q = if self.finetune && watching {
             self.watcher.finetune(&s.batch.s, &s.idx, replay, &mut s.ac)
@@ -116,7 +119,7 @@ impl Learner for Wac {
             None
         };
         LearnStats {
-            update: s.stats(critic_loss, actor_loss),
+            update: s.stats(critic_loss, s.last_actor_loss),
             watcher_q,
         }
     }
@@ -155,6 +158,7 @@ impl Learner for Wac {
             noise: self.s.noise.state,
             integ: self.watcher.integrators().to_array(),
             withdrawn: self.withdrawn,
+            critic_updates: self.s.critic_updates,
         }
     }
 
@@ -163,6 +167,7 @@ impl Learner for Wac {
         self.watcher
             .set_integrators(Integrators::from_array(e.integ));
         self.withdrawn = e.withdrawn;
+        self.s.critic_updates = e.critic_updates;
     }
 }
 
