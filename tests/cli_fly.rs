@@ -80,6 +80,27 @@ fn wait_exit(child: &mut Child, within: Duration) -> std::process::ExitStatus {
     }
 }
 
+/// Start `wac fly --controller pid --bind BIND --vehicle VEHICLE EXTRA...`, its output piped
+/// (to read when it has exited) or dropped.
+fn spawn_fly(bind: &str, vehicle: &str, extra: &[&str], piped: bool) -> Child {
+    let io = || if piped { Stdio::piped() } else { Stdio::null() };
+    common::command()
+        .args([
+            "fly",
+            "--controller",
+            "pid",
+            "--bind",
+            bind,
+            "--vehicle",
+            vehicle,
+        ])
+        .args(extra)
+        .stdout(io())
+        .stderr(io())
+        .spawn()
+        .unwrap()
+}
+
 #[test]
 fn fly_engaged_by_wac_cmd_then_sigterm_releases_and_finishes_the_log() {
     let dir = tempfile::tempdir().unwrap();
@@ -87,24 +108,8 @@ fn fly_engaged_by_wac_cmd_then_sigterm_releases_and_finishes_the_log() {
     let veh = UdpSocket::bind("127.0.0.1:0").unwrap();
     let veh_addr = veh.local_addr().unwrap();
     let fly = free_addr();
-    let mut child = common::command()
-        .args([
-            "fly",
-            "--controller",
-            "pid",
-            "--bind",
-            &fly.to_string(),
-            "--vehicle",
-            &veh_addr.to_string(),
-            "--operator",
-            "127.0.0.1",
-            "--log",
-            log.to_str().unwrap(),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let extra = ["--operator", "127.0.0.1", "--log", log.to_str().unwrap()];
+    let mut child = spawn_fly(&fly.to_string(), &veh_addr.to_string(), &extra, true);
     let stop = Arc::new(AtomicBool::new(false));
     let v = vehicle(veh, fly, Arc::clone(&stop));
     std::thread::sleep(Duration::from_millis(800));
@@ -146,20 +151,7 @@ fn cmd_exit_codes_refused_and_no_reply() {
 
     // wac fly without a vehicle: ENGAGE is refused (exit 1), KILL is done (exit 0).
     let fly = free_addr();
-    let mut child = common::command()
-        .args([
-            "fly",
-            "--controller",
-            "pid",
-            "--bind",
-            &fly.to_string(),
-            "--vehicle",
-            &free_addr().to_string(),
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_fly(&fly.to_string(), &free_addr().to_string(), &[], false);
     let to = fly.to_string();
     let mut o = wac(&["cmd", "engage", "--to", &to]);
     for _ in 0..20 {

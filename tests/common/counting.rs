@@ -66,3 +66,15 @@ pub fn allocations<R>(f: impl FnOnce() -> R) -> (R, u64) {
     let (n, _, r) = count(f);
     (r, n)
 }
+
+/// The counter sees an allocation when there is one, and its bytes until they are freed (in
+/// every test binary that includes this file, so a zero elsewhere in it means something).
+#[test]
+fn the_counter_sees_allocations_and_frees() {
+    let (n, live, v) = count(|| std::hint::black_box(Vec::<u8>::with_capacity(8)));
+    assert_eq!((n, live), (1, 8));
+    let (n, live, ()) = count(|| drop(v));
+    assert_eq!((n, live), (0, -8));
+    let (v, n) = allocations(|| std::hint::black_box(vec![0u8; 16]));
+    assert_eq!((n, v.len()), (1, 16));
+}
