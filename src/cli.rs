@@ -208,6 +208,10 @@ pub struct TrainArgs {
     /// Do not evaluate the trained policy at the end (the hover report).
     #[arg(long)]
     pub no_report: bool,
+    /// Threads that share each training update (default: the available cores). Results are
+    /// bit-identical for every count.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub threads: Option<u32>,
     #[command(flatten)]
     pub cfg: ConfigArgs,
 }
@@ -309,6 +313,9 @@ pub struct ExperimentArgs {
     /// Runs at a time (default: experiment.jobs; 0: every core).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Threads of each run (default: the available cores / the runs at a time, at least 1).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub threads: Option<u32>,
     /// The experiment folder (default: experiment.out, else `experiments/<name>-<time>/`).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -600,6 +607,7 @@ fn cmd_experiment(a: ExperimentArgs) -> Result<ExitCode> {
     let opts = experiment::ExperimentOptions {
         exe: std::env::current_exe().map_err(|e| Error::io("the wac binary", e))?,
         jobs: a.jobs,
+        threads: a.threads.map(|t| t as usize),
         out: a.out.clone(),
         default_name: stem.map_or(
             if a.merge.is_empty() {
@@ -920,6 +928,10 @@ fn cmd_eval(a: EvalArgs) -> Result<ExitCode> {
 
 fn cmd_train(a: TrainArgs) -> Result<ExitCode> {
     let config = a.config()?;
+    crate::nn::pool::set_threads(
+        a.threads
+            .map_or_else(crate::nn::pool::available, |t| t as usize),
+    );
     let opts = crate::train::TrainOptions {
         out: a.out.clone(),
         resume: a.resume.clone(),

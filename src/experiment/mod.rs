@@ -59,6 +59,9 @@ pub struct ExperimentOptions {
     pub exe: PathBuf,
     /// Runs at a time (`None`: `experiment.jobs`; 0: the available cores).
     pub jobs: Option<usize>,
+    /// Threads of each run (`wac train --threads`; `None`: the available cores divided by the
+    /// runs at a time, at least 1, so the runs together use every core once).
+    pub threads: Option<usize>,
     /// The experiment (or merged summary) folder (`None`: `experiment.out`, else
     /// `<root>/<name>-<time>/`).
     pub out: Option<PathBuf>,
@@ -323,6 +326,11 @@ fn execute(
         0 => std::thread::available_parallelism().map_or(1, usize::from),
         n => n,
     };
+    // Cores are shared out: each of the `jobs` runs gets cores / jobs threads (at least 1).
+    let threads = opts
+        .threads
+        .unwrap_or_else(|| (crate::nn::pool::available() / jobs.max(1)).max(1));
+    let threads_args = ["--threads".to_string(), threads.to_string()];
     let logs = dir.join("logs");
     crate::fsio::ensure_dir(&dir.join("runs"))?;
     crate::fsio::ensure_dir(&logs)?;
@@ -330,9 +338,9 @@ fn execute(
     let mut commands = String::new();
     for s in specs {
         commands.push_str(&exe);
-        for a in train_args(dir, s, steps, false) {
+        for a in train_args(dir, s, steps, false).iter().chain(&threads_args) {
             commands.push(' ');
-            commands.push_str(&a);
+            commands.push_str(a);
         }
         commands.push('\n');
     }
@@ -355,7 +363,8 @@ fn execute(
     }
     let total = queue.len();
     say(&format!(
-        "experiment {}: {} runs of {steps} steps ({} already complete), {jobs} at a time",
+        "experiment {}: {} runs of {steps} steps ({} already complete), {jobs} at a time, \
+         {threads} thread(s) each",
         dir.display(),
         total,
         kept
@@ -387,6 +396,7 @@ fn execute(
                 let fe = File::create(&err).map_err(|e| Error::io(&err, e))?;
                 Command::new(&opts.exe)
                     .args(train_args(dir, &spec, steps, again))
+                    .args(&threads_args)
                     .stdin(Stdio::null())
                     .stdout(fo)
                     .stderr(fe)

@@ -5,12 +5,26 @@
 //! Layouts: parameters are flat vectors with each weight matrix row-major `[out][in]` (PyTorch's
 //! order, which is also the order on disk); batches are column-major with one sample per
 //! column. matrixmultiply takes any strides, so no transposed copy is ever made.
-//! Touches [`crate::nn::float`] only.
+//!
+//! Every kernel here splits its work over the process's thread pool ([`crate::nn::pool`]) when
+//! the batch is large enough: GEMMs, the forward pass and the input gradient by batch columns,
+//! the weight gradients by output rows (or input columns), element-wise loops by ranges. Each
+//! output element is computed by the same instructions in the same order whatever the split
+//! (matrixmultiply sums every element over k in order, in one accumulator, wherever its tile
+//! lies), so the results are bit-identical for every thread count.
+//! Touches [`crate::nn::float`] and [`crate::nn::pool`] only.
 
 use crate::nn::Activation;
 use crate::nn::float::Float;
 #[cfg(target_arch = "x86_64")]
 use crate::nn::float::has_avx2;
+use crate::nn::pool::{self, SendPtr};
+use std::ops::Range;
+
+/// Fewest batch columns (or rows) a part of a split kernel gets: below, it runs on one thread.
+const MIN_PART: usize = 32;
+/// Fewest elements a part of a split element-wise loop gets.
+const MIN_ELEMS: usize = 4096;
 
 /// True when a `rows` x `cols` view with strides (`rs`, `cs`) fits in `len` elements.
 fn fits(len: usize, rows: usize, cols: usize, rs: usize, cs: usize) -> bool {
@@ -18,7 +32,7 @@ fn fits(len: usize, rows: usize, cols: usize, rs: usize, cs: usize) -> bool {
 }
 
 /// A read-only strided matrix view: element (i, j) is `data[i * rs + j * cs]`.
-#[derive(Clone, Copy, Debug)]
+#[derive(Debug)]
 pub(crate) struct Mat<'a, T> {
     data: &'a [T],
     rows: usize,
@@ -26,6 +40,13 @@ pub(crate) struct Mat<'a, T> {
     rs: usize,
     cs: usize,
 }
+
+impl<T> Clone for Mat<'_, T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for Mat<'_, T> {}
 
 impl<'a, T> Mat<'a, T> {
     /// A view; panics if it does not fit in `data`.
@@ -65,6 +86,144 @@ impl<'a, T> Mat<'a, T> {
         debug_assert_eq!(self.rs, 1);
         &self.data[j * self.cs..j * self.cs + self.rows]
     }
+    /// Columns `r` (a view of the same elements).
+    pub fn cols(&self, r: Range<usize>) -> Self {
+        let cols = r.len();
+        if cols == 0 || self.rows == 0 {
+            return Mat { cols, ..*self };
+        }
+        let len = (self.rows - 1) * self.rs + (cols - 1) * self.cs + 1;
+        Mat {
+            data: &self.data[r.start * self.cs..r.start * self.cs + len],
+            cols,
+            ..*self
+        }
+    }
+    /// Rows `r` (a view of the same elements).
+    pub fn rows(&self, r: Range<usize>) -> Self {
+        self.t().cols(r).t()
+    }
+}
+
+/// A mutable matrix that the parts of one pool job each take disjoint blocks of.
+#[derive(Debug)]
+struct Shared<T> {
+    ptr: SendPtr<T>,
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+}
+
+impl<T> Clone for Shared<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for Shared<T> {}
+
+impl<T> Shared<T> {
+    /// Split `m` into blocks; `None` if its columns (`by_cols`) or rows could overlap in memory.
+    fn of(m: &mut MatMut<'_, T>, by_cols: bool) -> Option<Self> {
+        let disjoint = if by_cols {
+            m.rows == 0 || (m.rows - 1) * m.rs < m.cs
+        } else {
+            m.cols == 0 || (m.cols - 1) * m.cs < m.rs
+        };
+        disjoint.then_some(Shared {
+            ptr: SendPtr(m.data.as_mut_ptr()),
+            rows: m.rows,
+            cols: m.cols,
+            rs: m.rs,
+            cs: m.cs,
+        })
+    }
+
+    /// Columns `r` as a mutable view.
+    ///
+    /// # Safety
+    /// The blocks taken at the same time must not overlap (distinct column ranges of a matrix
+    /// accepted by [`Shared::of`] with `by_cols`), and the matrix must outlive the view.
+    unsafe fn cols<'b>(&self, r: Range<usize>) -> MatMut<'b, T> {
+        let cols = r.len();
+        let (start, len) = if cols == 0 || self.rows == 0 {
+            (0, 0)
+        } else {
+            (
+                r.start * self.cs,
+                (self.rows - 1) * self.rs + (cols - 1) * self.cs + 1,
+            )
+        };
+        MatMut {
+            // SAFETY: inside the original view's slice (`r` within its columns); exclusive by
+            // the caller's guarantee.
+            data: unsafe { std::slice::from_raw_parts_mut(self.ptr.0.add(start), len) },
+            rows: self.rows,
+            cols,
+            rs: self.rs,
+            cs: self.cs,
+        }
+    }
+
+    /// Rows `r` as a mutable view.
+    ///
+    /// # Safety
+    /// As [`Shared::cols`], for distinct row ranges of a matrix accepted with `by_cols` false.
+    unsafe fn rows<'b>(&self, r: Range<usize>) -> MatMut<'b, T> {
+        let t = Shared {
+            rows: self.cols,
+            cols: self.rows,
+            rs: self.cs,
+            cs: self.rs,
+            ..*self
+        };
+        // SAFETY: the transpose's columns are our rows; the caller's guarantee carries over.
+        let m = unsafe { t.cols(r) };
+        MatMut {
+            rows: m.cols,
+            cols: m.rows,
+            rs: m.cs,
+            cs: m.rs,
+            data: m.data,
+        }
+    }
+}
+
+/// A mutable slice whose disjoint ranges the parts of one pool job each take.
+#[derive(Debug)]
+struct SharedSlice<T> {
+    ptr: SendPtr<T>,
+    len: usize,
+}
+
+impl<T> Clone for SharedSlice<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for SharedSlice<T> {}
+
+impl<T> SharedSlice<T> {
+    fn of(x: &mut [T]) -> Self {
+        SharedSlice {
+            ptr: SendPtr(x.as_mut_ptr()),
+            len: x.len(),
+        }
+    }
+    /// Elements `r`.
+    ///
+    /// # Safety
+    /// Ranges taken at the same time must not overlap; the slice must outlive the result.
+    unsafe fn range<'b>(&self, r: Range<usize>) -> &'b mut [T] {
+        assert!(r.end <= self.len);
+        // SAFETY: in bounds (checked); exclusive by the caller's guarantee.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.0.add(r.start), r.len()) }
+    }
+}
+
+/// `f` on each part of `0..n` in parallel (one range when `n` is small).
+fn split(n: usize, min_per_part: usize, f: &(dyn Fn(Range<usize>) + Sync)) {
+    pool::global().split(n, min_per_part, f)
 }
 
 /// A mutable strided matrix view.
@@ -127,8 +286,32 @@ impl<'a, T> MatMut<'a, T> {
     }
 }
 
-/// `c <- alpha a b + beta c`. Panics on mismatched shapes.
-pub(crate) fn gemm<T: Float>(alpha: T, a: Mat<'_, T>, b: Mat<'_, T>, beta: T, c: MatMut<'_, T>) {
+/// `c <- alpha a b + beta c`, split over the pool by the longer of c's two sides. Panics on
+/// mismatched shapes.
+pub(crate) fn gemm<T: Float>(
+    alpha: T,
+    a: Mat<'_, T>,
+    b: Mat<'_, T>,
+    beta: T,
+    mut c: MatMut<'_, T>,
+) {
+    let by_cols = c.cols >= c.rows;
+    let n = if by_cols { c.cols } else { c.rows };
+    match Shared::of(&mut c, by_cols) {
+        Some(sc) if n >= 2 * MIN_PART && pool::global().threads() > 1 => split(n, MIN_PART, &|r| {
+            // SAFETY: the parts' ranges are disjoint; `c` is borrowed for the whole job.
+            if by_cols {
+                gemm_serial(alpha, a, b.cols(r.clone()), beta, unsafe { sc.cols(r) });
+            } else {
+                gemm_serial(alpha, a.rows(r.clone()), b, beta, unsafe { sc.rows(r) });
+            }
+        }),
+        _ => gemm_serial(alpha, a, b, beta, c),
+    }
+}
+
+/// `c <- alpha a b + beta c` on this thread. Panics on mismatched shapes.
+fn gemm_serial<T: Float>(alpha: T, a: Mat<'_, T>, b: Mat<'_, T>, beta: T, c: MatMut<'_, T>) {
     assert!(
         a.cols == b.rows && c.rows == a.rows && c.cols == b.cols,
         "gemm: {}x{} times {}x{} into {}x{}",
@@ -218,10 +401,22 @@ impl<'a, T> Dense<'a, T> {
     }
 }
 
-/// `y <- act(W x + b)` for a batch `x` (in x n) into `y` (out x n, unit row stride).
+/// `y <- act(W x + b)` for a batch `x` (in x n) into `y` (out x n, unit row stride), split over
+/// the pool by batch columns.
 pub(crate) fn dense_forward<T: Float>(layer: Dense<'_, T>, x: Mat<'_, T>, mut y: MatMut<'_, T>) {
+    let n = y.cols;
+    match Shared::of(&mut y, true) {
+        Some(sy) if n >= 2 * MIN_PART && pool::global().threads() > 1 => split(n, MIN_PART, &|r| {
+            // SAFETY: the parts' column ranges are disjoint; `y` is borrowed for the whole job.
+            dense_forward_serial(layer, x.cols(r.clone()), unsafe { sy.cols(r) })
+        }),
+        _ => dense_forward_serial(layer, x, y),
+    }
+}
+
+fn dense_forward_serial<T: Float>(layer: Dense<'_, T>, x: Mat<'_, T>, mut y: MatMut<'_, T>) {
     let Dense { p, s, act } = layer;
-    gemm(T::one(), s.weight(p), x, T::zero(), y.rb());
+    gemm_serial(T::one(), s.weight(p), x, T::zero(), y.rb());
     let b = s.bias(p);
     let contiguous = y.rs == 1 && y.cs == y.rows;
     for j in 0..y.cols {
@@ -230,18 +425,30 @@ pub(crate) fn dense_forward<T: Float>(layer: Dense<'_, T>, x: Mat<'_, T>, mut y:
             *z += *bi;
         }
         if !contiguous {
-            activate(col, act);
+            activate_serial(col, act);
         }
     }
     if contiguous {
         // One call over the whole batch: the vector loop runs without per-column overhead.
         let len = y.rows * y.cols;
-        activate(&mut y.data[..len], act);
+        activate_serial(&mut y.data[..len], act);
     }
 }
 
-/// `x <- act(x)` element-wise.
+/// `x <- act(x)` element-wise, split over the pool.
 pub(crate) fn activate<T: Float>(xs: &mut [T], act: Activation) {
+    if act == Activation::Identity {
+        return;
+    }
+    let sx = SharedSlice::of(xs);
+    // SAFETY: the parts' ranges are disjoint; `xs` is borrowed for the whole job.
+    split(xs.len(), MIN_ELEMS, &|r| {
+        activate_serial(unsafe { sx.range(r) }, act)
+    });
+}
+
+/// `x <- act(x)` element-wise on this thread.
+fn activate_serial<T: Float>(xs: &mut [T], act: Activation) {
     match act {
         Activation::Tanh => T::tanh_in_place(xs),
         Activation::Relu => {
@@ -271,39 +478,111 @@ pub(crate) fn dense_backward<T: Float>(
 ) {
     let Dense { p, s, act } = layer;
     let n = dy.cols;
-    if dy.rs == 1 && dy.cs == dy.rows && y.rs == 1 && y.cs == y.rows {
-        // Both contiguous: one loop over the whole batch.
-        let len = dy.rows * n;
-        act_derivative(&mut dy.data[..len], &y.data[..len], act);
-    } else {
-        for j in 0..n {
-            act_derivative(dy.col_mut(j), y.col(j), act);
+    let parallel = n >= 2 * MIN_PART && pool::global().threads() > 1;
+    // By batch columns: the activation derivative, then dL/dx = W^T dL/dz.
+    let mut dx = dx;
+    let sdx = dx.as_mut().map(|d| Shared::of(d, true));
+    match (Shared::of(&mut dy, true), sdx) {
+        (Some(sdy), None | Some(Some(_))) if parallel => {
+            let sdx = sdx.flatten();
+            split(n, MIN_PART, &|r| {
+                // SAFETY: the parts' column ranges are disjoint; dy and dx are borrowed for
+                // the whole job.
+                let dyb = unsafe { sdy.cols(r.clone()) };
+                let dxb = sdx.map(|d| unsafe { d.cols(r.clone()) });
+                dense_backward_cols(p, s, act, y.cols(r), dyb, dxb);
+            })
         }
+        _ => dense_backward_cols(p, s, act, y, dy.rb(), dx),
     }
+    // The weight and bias gradients, split by output rows (or input columns): every element
+    // still sums over the whole batch in order.
     if let Some(grad) = grad {
         let (gw, gb) = grad[s.w..s.end()].split_at_mut(s.out * s.inp);
-        gemm(
-            T::one(),
-            dy.as_mat(),
-            x.t(),
-            T::zero(),
-            MatMut::row_major(gw, s.out, s.inp),
-        );
-        gb.fill(T::zero());
-        for j in 0..n {
-            for (b, d) in gb.iter_mut().zip(dy.as_mat().col(j)) {
-                *b += *d;
+        let dy = dy.as_mat();
+        let mut gw = MatMut::row_major(gw, s.out, s.inp);
+        let by_rows = s.out >= s.inp.min(2 * MIN_PART);
+        let sgw = Shared::of(&mut gw, !by_rows);
+        let sgb = SharedSlice::of(gb);
+        let side = if by_rows { s.out } else { s.inp };
+        match sgw {
+            Some(sgw) if parallel && side >= 2 * MIN_PART / 4 => {
+                split(side, MIN_PART / 4, &|r| {
+                    if by_rows {
+                        // SAFETY: disjoint row ranges of gw and gb; borrowed for the job.
+                        let g = unsafe { sgw.rows(r.clone()) };
+                        gemm_serial(T::one(), dy.rows(r.clone()), x.t(), T::zero(), g);
+                        bias_grad(unsafe { sgb.range(r.clone()) }, dy.rows(r));
+                    } else {
+                        // SAFETY: disjoint column ranges of gw; gb only in the first part.
+                        let g = unsafe { sgw.cols(r.clone()) };
+                        gemm_serial(T::one(), dy, x.rows(r.clone()).t(), T::zero(), g);
+                        if r.start == 0 {
+                            bias_grad(unsafe { sgb.range(0..s.out) }, dy);
+                        }
+                    }
+                })
+            }
+            _ => {
+                gemm_serial(T::one(), dy, x.t(), T::zero(), gw);
+                // SAFETY: the only view of gb now.
+                bias_grad(unsafe { sgb.range(0..s.out) }, dy);
             }
         }
     }
+}
+
+/// The column-wise part of [`dense_backward`] on this thread: `dy <- dy * act'`, then dx.
+fn dense_backward_cols<T: Float>(
+    p: &[T],
+    s: DenseSlot,
+    act: Activation,
+    y: Mat<'_, T>,
+    mut dy: MatMut<'_, T>,
+    dx: Option<MatMut<'_, T>>,
+) {
+    let n = dy.cols;
+    if dy.rs == 1 && dy.cs == dy.rows && y.rs == 1 && y.cs == y.rows {
+        // Both contiguous: one loop over the whole batch.
+        let len = dy.rows * n;
+        act_derivative_serial(&mut dy.data[..len], &y.data[..len], act);
+    } else {
+        for j in 0..n {
+            act_derivative_serial(dy.col_mut(j), y.col(j), act);
+        }
+    }
     if let Some(dx) = dx {
-        gemm(T::one(), s.weight(p).t(), dy.as_mat(), T::zero(), dx);
+        gemm_serial(T::one(), s.weight(p).t(), dy.as_mat(), T::zero(), dx);
     }
 }
 
-/// `g <- g * act'(z)`, the derivative written in terms of the output `y = act(z)`.
-#[inline]
+/// `gb[i] <- sum_j dy[i, j]`, summed over j in order.
+fn bias_grad<T: Float>(gb: &mut [T], dy: Mat<'_, T>) {
+    gb.fill(T::zero());
+    for j in 0..dy.cols {
+        for (i, b) in gb.iter_mut().enumerate() {
+            *b += dy.data[i * dy.rs + j * dy.cs];
+        }
+    }
+}
+
+/// `g <- g * act'(z)`, the derivative written in terms of the output `y = act(z)`, split over
+/// the pool.
 pub(crate) fn act_derivative<T: Float>(g: &mut [T], y: &[T], act: Activation) {
+    if act == Activation::Identity {
+        return;
+    }
+    assert_eq!(g.len(), y.len(), "act_derivative: lengths differ");
+    let sg = SharedSlice::of(g);
+    split(y.len(), MIN_ELEMS, &|r| {
+        // SAFETY: the parts' ranges are disjoint; `g` is borrowed for the whole job.
+        act_derivative_serial(unsafe { sg.range(r.clone()) }, &y[r], act)
+    });
+}
+
+/// `g <- g * act'(z)` on this thread.
+#[inline]
+fn act_derivative_serial<T: Float>(g: &mut [T], y: &[T], act: Activation) {
     match act {
         Activation::Tanh => {
             for (gi, yi) in g.iter_mut().zip(y) {
@@ -364,6 +643,21 @@ pub(crate) fn adam_update<T: Float>(
     c: AdamStep<T>,
 ) {
     assert!(g.len() == p.len() && m.len() == p.len() && v.len() == p.len());
+    let (sp, sm, sv) = (SharedSlice::of(p), SharedSlice::of(m), SharedSlice::of(v));
+    split(g.len(), MIN_ELEMS, &|r| {
+        // SAFETY: the parts' ranges are disjoint; p, m, v are borrowed for the whole job.
+        let (p, m, v) = unsafe {
+            (
+                sp.range(r.clone()),
+                sm.range(r.clone()),
+                sv.range(r.clone()),
+            )
+        };
+        adam_serial(p, &g[r], m, v, c)
+    });
+}
+
+fn adam_serial<T: Float>(p: &mut [T], g: &[T], m: &mut [T], v: &mut [T], c: AdamStep<T>) {
     #[cfg(target_arch = "x86_64")]
     if has_avx2() {
         // SAFETY: the CPU supports AVX2 (checked above).
@@ -377,9 +671,13 @@ pub(crate) fn adam_update<T: Float>(
 pub(crate) fn soft_update<T: Float>(t: &mut [T], o: &[T], tau: T) {
     assert_eq!(t.len(), o.len(), "soft update between different layouts");
     let keep = T::one() - tau;
-    for (ti, oi) in t.iter_mut().zip(o) {
-        *ti = tau * *oi + keep * *ti;
-    }
+    let st = SharedSlice::of(t);
+    split(o.len(), MIN_ELEMS, &|r| {
+        // SAFETY: the parts' ranges are disjoint; `t` is borrowed for the whole job.
+        for (ti, oi) in unsafe { st.range(r.clone()) }.iter_mut().zip(&o[r]) {
+            *ti = tau * *oi + keep * *ti;
+        }
+    });
 }
 
 #[cfg(test)]
@@ -409,5 +707,122 @@ mod tests {
     fn views_are_bounds_checked() {
         let a = [0.0f32; 5];
         let _ = Mat::col_major(&a, 2, 3);
+    }
+
+    /// Deterministic test data in [-1, 1).
+    fn data<T: Float>(len: usize, seed: u64) -> Vec<T> {
+        let mut x = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (0..len)
+            .map(|_| {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                T::of_f64((x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0)
+            })
+            .collect()
+    }
+
+    /// Every split kernel's outputs, with the process pool at `threads`.
+    fn outputs<T: Float>(threads: usize, (out, inp, n): (usize, usize, usize)) -> Vec<Vec<T>> {
+        assert_eq!(pool::set_threads(threads), threads);
+        let slot = DenseSlot::at(0, inp, out);
+        let p = data::<T>(slot.len(), 1);
+        let x = data::<T>(inp * n, 2);
+        let layer = Dense::new(&p[..], slot, Activation::Tanh);
+        // Forward into a strided view (every other column of a wider buffer's rows).
+        let mut y = vec![T::zero(); (out + 3) * n];
+        dense_forward(
+            layer,
+            Mat::col_major(&x, inp, n),
+            MatMut::new(&mut y, out, n, 1, out + 3),
+        );
+        let mut yc = vec![T::zero(); out * n];
+        dense_forward(
+            layer,
+            Mat::col_major(&x, inp, n),
+            MatMut::col_major(&mut yc, out, n),
+        );
+        let mut dy = data::<T>(out * n, 3);
+        let mut grad = vec![T::zero(); slot.len()];
+        let mut dx = vec![T::zero(); inp * n];
+        dense_backward(
+            layer,
+            Mat::col_major(&x, inp, n),
+            Mat::col_major(&yc, out, n),
+            MatMut::col_major(&mut dy, out, n),
+            Some(&mut grad),
+            Some(MatMut::col_major(&mut dx, inp, n)),
+        );
+        // A plain GEMM with a transposed operand and beta = 1.
+        let mut c = data::<T>(out * n, 4);
+        gemm(
+            T::of_f64(0.5),
+            Mat::row_major(&p[..out * inp], out, inp),
+            Mat::row_major(&x, n, inp).t(),
+            T::one(),
+            MatMut::col_major(&mut c, out, n),
+        );
+        let mut t = data::<T>(out * n, 5);
+        activate(&mut t, Activation::Tanh);
+        let mut g = data::<T>(out * n, 6);
+        act_derivative(&mut g, &t, Activation::Tanh);
+        let (mut ap, mut am, mut av) = (p.clone(), data::<T>(p.len(), 7), data::<T>(p.len(), 8));
+        for v in av.iter_mut() {
+            *v = *v * *v;
+        }
+        let step = AdamStep {
+            one_minus_beta1: T::of_f64(0.1),
+            beta2: T::of_f64(0.999),
+            one_minus_beta2: T::of_f64(0.001),
+            step_size: T::of_f64(1e-3),
+            inv_bc2_sqrt: T::of_f64(1.5),
+            eps: T::of_f64(1e-8),
+            weight_decay: T::zero(),
+        };
+        adam_update(&mut ap, &grad, &mut am, &mut av, step);
+        let mut st = p.clone();
+        soft_update(&mut st, &ap, T::of_f64(0.01));
+        vec![y, yc, dy, grad, dx, c, t, g, ap, am, av, st]
+    }
+
+    fn bits<T: Float>(v: &[Vec<T>]) -> Vec<Vec<u64>> {
+        v.iter()
+            .map(|x| x.iter().map(|e| e.as_f64().to_bits()).collect())
+            .collect()
+    }
+
+    #[test]
+    fn split_kernels_give_the_bits_of_one_thread() {
+        // Shapes that split by columns and by rows, evenly and not, and ones too small to split
+        // (the last layers: out 1 and 4). Element-wise loops split only from 2 x 4096 elements.
+        for shape in [
+            (64, 16, 256),
+            (64, 128, 256),
+            (1, 64, 256),
+            (4, 64, 256),
+            (64, 64, 131),
+            (130, 64, 64),
+            (64, 64, 16),
+        ] {
+            let one = bits(&outputs::<f32>(1, shape));
+            assert_eq!(
+                one,
+                bits(&outputs::<f32>(2, shape)),
+                "f32 {shape:?}, 2 threads"
+            );
+            assert_eq!(
+                one,
+                bits(&outputs::<f32>(3, shape)),
+                "f32 {shape:?}, 3 threads"
+            );
+            let one = bits(&outputs::<f64>(1, shape));
+            assert_eq!(
+                one,
+                bits(&outputs::<f64>(2, shape)),
+                "f64 {shape:?}, 2 threads"
+            );
+        }
     }
 }

@@ -23,6 +23,7 @@ pub mod infer;
 pub(crate) mod kernels;
 pub mod mlp;
 pub mod network;
+pub mod pool;
 pub mod store;
 
 use serde::{Deserialize, Serialize};

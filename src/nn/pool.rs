@@ -1,0 +1,368 @@
+//! The worker pool that splits one training update across cores (`--threads N`).
+//!
+//! A [`Pool`] is `threads - 1` persistent std threads plus the caller. [`Pool::run`] runs one
+//! job `f(i)` for every part `i` in `0..threads` (part 0 on the caller) and returns when all
+//! parts are done. Workers wait for the next job by spinning briefly (an update is a few dozen
+//! jobs of a few microseconds each, too short for a sleep and wake-up), then yielding, then
+//! sleeping on a condition variable, so an idle pool costs nothing.
+//!
+//! The network kernels (`nn::kernels`) split their work so that every output element is
+//! computed by the same instructions in the same order whatever the split: the GEMMs of the
+//! forward pass and of the input gradient by batch columns, the weight gradients by output rows
+//! (each still sums over the whole batch in order), the element-wise loops by ranges. Results
+//! are therefore bit-identical for every thread count, `--threads 1` included.
+//!
+//! The process has one pool ([`global`]), sized by [`set_threads`] before training starts (the
+//! default is one thread: the library alone never starts threads). A job that comes while
+//! another caller holds the pool runs on the caller alone, so concurrent users (tests) are safe
+//! and get the same numbers. Touches nothing else.
+
+use std::cell::UnsafeCell;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex, OnceLock, TryLockError};
+use std::thread::JoinHandle;
+
+/// Spins of a waiting thread before it starts yielding.
+const SPINS: u32 = 2_000;
+/// Yields of a waiting worker before it sleeps.
+const YIELDS: u32 = 200;
+
+/// One job: `f(part)` for every part. The pointer is valid while the job runs (see `run`).
+type Job = *const (dyn Fn(usize) + Sync);
+
+struct Inner {
+    /// Incremented once per job; workers run the job whose number they have not run yet.
+    generation: AtomicU64,
+    /// The current job (written by the caller before `generation` moves, read by workers after).
+    job: UnsafeCell<Option<Job>>,
+    /// Workers finished with the current job.
+    done: AtomicUsize,
+    /// A worker's part panicked.
+    panicked: AtomicBool,
+    /// Workers asleep (or about to be) on `wake`.
+    sleepers: AtomicUsize,
+    lock: Mutex<()>,
+    wake: Condvar,
+    stop: AtomicBool,
+}
+
+// SAFETY: `job` is written only by the thread that holds `Pool::busy`, while no worker reads it
+// (before the generation moves and after every worker reported done); workers read it only in
+// between. Everything else is atomics, a mutex and a condvar.
+unsafe impl Sync for Inner {}
+unsafe impl Send for Inner {}
+
+/// A pool of `threads` parts: the caller plus `threads - 1` workers.
+pub struct Pool {
+    threads: usize,
+    inner: Arc<Inner>,
+    busy: Mutex<()>,
+    workers: Vec<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for Pool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Pool({} threads)", self.threads)
+    }
+}
+
+impl Pool {
+    /// A pool of `threads` parts (at least 1; 1 starts no thread).
+    pub fn new(threads: usize) -> Pool {
+        let threads = threads.max(1);
+        let inner = Arc::new(Inner {
+            generation: AtomicU64::new(0),
+            job: UnsafeCell::new(None),
+            done: AtomicUsize::new(0),
+            panicked: AtomicBool::new(false),
+            sleepers: AtomicUsize::new(0),
+            lock: Mutex::new(()),
+            wake: Condvar::new(),
+            stop: AtomicBool::new(false),
+        });
+        let workers = (1..threads)
+            .map(|part| {
+                let inner = Arc::clone(&inner);
+                std::thread::Builder::new()
+                    .name(format!("wac-pool-{part}"))
+                    .spawn(move || worker(&inner, part))
+                    .expect("cannot start a worker thread")
+            })
+            .collect();
+        Pool {
+            threads,
+            inner,
+            busy: Mutex::new(()),
+            workers,
+        }
+    }
+
+    /// Number of parts a job is split into.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Run `f(part)` for every part in `0..threads()` and return when all are done; part 0 runs
+    /// on the caller. If another thread is using the pool, every part runs here, in order. A
+    /// panic in any part is raised here after all parts have finished.
+    pub fn run(&self, f: &(dyn Fn(usize) + Sync)) {
+        if self.threads == 1 {
+            f(0);
+            return;
+        }
+        let _guard = match self.busy.try_lock() {
+            Ok(g) => g,
+            Err(TryLockError::Poisoned(p)) => p.into_inner(),
+            Err(TryLockError::WouldBlock) => {
+                (0..self.threads).for_each(f);
+                return;
+            }
+        };
+        let inner = &*self.inner;
+        // SAFETY: the lifetime is erased only for the duration of this call: every worker has
+        // reported done before `run` returns (also when `f` panics here, below), and none reads
+        // the pointer after that until the next job is published.
+        let job: Job = unsafe { std::mem::transmute::<&(dyn Fn(usize) + Sync), Job>(f) };
+        // SAFETY: no worker reads `job` now (all finished the previous job; see `Inner`).
+        unsafe { *inner.job.get() = Some(job) };
+        inner.done.store(0, Ordering::Relaxed);
+        inner.generation.fetch_add(1, Ordering::SeqCst);
+        if inner.sleepers.load(Ordering::SeqCst) > 0 {
+            let _l = inner.lock.lock().unwrap_or_else(|p| p.into_inner());
+            inner.wake.notify_all();
+        }
+        let mine = catch_unwind(AssertUnwindSafe(|| f(0)));
+        let want = self.threads - 1;
+        let mut spins = 0u32;
+        while inner.done.load(Ordering::Acquire) < want {
+            if spins < SPINS {
+                spins += 1;
+                std::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
+        }
+        if let Err(e) = mine {
+            std::panic::resume_unwind(e);
+        }
+        if inner.panicked.swap(false, Ordering::Relaxed) {
+            panic!("a worker of the thread pool panicked");
+        }
+    }
+
+    /// Split `0..n` into `threads()` contiguous ranges (the first ones one longer when `n` does
+    /// not divide) and run `f(range)` on each in parallel; runs `f(0..n)` alone when `n` is below
+    /// `min_per_part` per part.
+    pub fn split(
+        &self,
+        n: usize,
+        min_per_part: usize,
+        f: &(dyn Fn(std::ops::Range<usize>) + Sync),
+    ) {
+        let parts = self.threads.min(n / min_per_part.max(1)).max(1);
+        if parts == 1 {
+            f(0..n);
+            return;
+        }
+        self.run(&|part| {
+            if part < parts {
+                f(part_range(n, parts, part));
+            }
+        });
+    }
+}
+
+/// The `part`-th of `parts` contiguous ranges covering `0..n`.
+pub fn part_range(n: usize, parts: usize, part: usize) -> std::ops::Range<usize> {
+    let (q, r) = (n / parts, n % parts);
+    let start = part * q + part.min(r);
+    start..start + q + usize::from(part < r)
+}
+
+impl Drop for Pool {
+    fn drop(&mut self) {
+        self.inner.stop.store(true, Ordering::SeqCst);
+        self.inner.generation.fetch_add(1, Ordering::SeqCst);
+        {
+            let _l = self.inner.lock.lock().unwrap_or_else(|p| p.into_inner());
+            self.inner.wake.notify_all();
+        }
+        for w in self.workers.drain(..) {
+            let _ = w.join();
+        }
+    }
+}
+
+fn worker(inner: &Inner, part: usize) {
+    let mut seen = 0u64;
+    loop {
+        // Wait for a new job: spin, then yield, then sleep.
+        let mut waited = 0u32;
+        loop {
+            let g = inner.generation.load(Ordering::Acquire);
+            if g != seen {
+                seen = g;
+                break;
+            }
+            waited += 1;
+            if waited < SPINS {
+                std::hint::spin_loop();
+            } else if waited < SPINS + YIELDS {
+                std::thread::yield_now();
+            } else {
+                let l = inner.lock.lock().unwrap_or_else(|p| p.into_inner());
+                inner.sleepers.fetch_add(1, Ordering::SeqCst);
+                let l = if inner.generation.load(Ordering::SeqCst) == seen {
+                    inner.wake.wait(l).unwrap_or_else(|p| p.into_inner())
+                } else {
+                    l
+                };
+                inner.sleepers.fetch_sub(1, Ordering::SeqCst);
+                drop(l);
+                waited = SPINS;
+            }
+        }
+        if inner.stop.load(Ordering::SeqCst) {
+            return;
+        }
+        // SAFETY: the job was published before the generation moved (SeqCst/Acquire above) and
+        // stays valid until this worker reports done.
+        if let Some(job) = unsafe { *inner.job.get() } {
+            // SAFETY: see `Pool::run`: the closure outlives every worker's use of it.
+            let f = unsafe { &*job };
+            if catch_unwind(AssertUnwindSafe(|| f(part))).is_err() {
+                inner.panicked.store(true, Ordering::Relaxed);
+            }
+        }
+        inner.done.fetch_add(1, Ordering::Release);
+    }
+}
+
+/// The process's pool; null until [`set_threads`] (then [`serial`] is used).
+static GLOBAL: AtomicPtr<Pool> = AtomicPtr::new(std::ptr::null_mut());
+
+/// Size the process's pool (`--threads`) and return its number of threads. Call it before
+/// training starts; a later call with another count switches to a pool of that size (made
+/// once; pools live as long as the process, asleep when unused).
+pub fn set_threads(threads: usize) -> usize {
+    static MADE: Mutex<Vec<&'static Pool>> = Mutex::new(Vec::new());
+    let threads = threads.max(1);
+    if global().threads() != threads {
+        let mut made = MADE.lock().unwrap_or_else(|p| p.into_inner());
+        let pool = match made.iter().find(|p| p.threads() == threads) {
+            Some(p) => *p,
+            None => {
+                let p: &'static Pool = Box::leak(Box::new(Pool::new(threads)));
+                made.push(p);
+                p
+            }
+        };
+        GLOBAL.store(std::ptr::from_ref(pool).cast_mut(), Ordering::Release);
+    }
+    global().threads()
+}
+
+/// The process's pool (one thread unless [`set_threads`] said otherwise).
+pub fn global() -> &'static Pool {
+    let p = GLOBAL.load(Ordering::Acquire);
+    if p.is_null() {
+        serial()
+    } else {
+        // SAFETY: only leaked (never freed) pools are stored.
+        unsafe { &*p }
+    }
+}
+
+/// The one-thread pool.
+fn serial() -> &'static Pool {
+    static SERIAL: OnceLock<Pool> = OnceLock::new();
+    SERIAL.get_or_init(|| Pool::new(1))
+}
+
+/// The machine's available parallelism (1 if unknown): the default of `--threads`.
+pub fn available() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// A raw pointer that may cross to the pool's threads; each part makes its own disjoint slice.
+#[derive(Debug)]
+pub(crate) struct SendPtr<T>(pub *mut T);
+impl<T> Clone for SendPtr<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for SendPtr<T> {}
+// SAFETY: used only to hand disjoint sub-slices of one `&mut` slice to the parts of one job.
+unsafe impl<T: Send> Send for SendPtr<T> {}
+unsafe impl<T: Send> Sync for SendPtr<T> {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::AtomicU32;
+
+    #[test]
+    fn every_part_runs_once_per_job() {
+        for threads in [1, 2, 3] {
+            let pool = Pool::new(threads);
+            let counts: Vec<AtomicU32> = (0..threads).map(|_| AtomicU32::new(0)).collect();
+            for _ in 0..500 {
+                pool.run(&|p| {
+                    counts[p].fetch_add(1, Ordering::Relaxed);
+                });
+            }
+            assert!(counts.iter().all(|c| c.load(Ordering::Relaxed) == 500));
+        }
+    }
+
+    #[test]
+    fn split_covers_the_range_once() {
+        let pool = Pool::new(2);
+        for n in [0, 1, 7, 64, 257] {
+            let hits: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
+            pool.split(n, 4, &|r| {
+                for i in r {
+                    hits[i].fetch_add(1, Ordering::Relaxed);
+                }
+            });
+            assert!(
+                hits.iter().all(|h| h.load(Ordering::Relaxed) == 1),
+                "n = {n}"
+            );
+        }
+        assert_eq!(part_range(10, 3, 0), 0..4);
+        assert_eq!(part_range(10, 3, 1), 4..7);
+        assert_eq!(part_range(10, 3, 2), 7..10);
+    }
+
+    #[test]
+    fn a_sleeping_pool_wakes_up() {
+        let pool = Pool::new(2);
+        let n = AtomicU32::new(0);
+        pool.run(&|_| {
+            n.fetch_add(1, Ordering::Relaxed);
+        });
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        pool.run(&|_| {
+            n.fetch_add(1, Ordering::Relaxed);
+        });
+        assert_eq!(n.load(Ordering::Relaxed), 4);
+    }
+
+    #[test]
+    fn a_panicking_part_is_raised_on_the_caller() {
+        let pool = Pool::new(2);
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            pool.run(&|p| assert!(p != 1, "part 1 fails"));
+        }));
+        assert!(r.is_err());
+        // The pool still works afterwards.
+        let n = AtomicU32::new(0);
+        pool.run(&|_| {
+            n.fetch_add(1, Ordering::Relaxed);
+        });
+        assert_eq!(n.load(Ordering::Relaxed), 2);
+    }
+}

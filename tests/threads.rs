@@ -1,0 +1,194 @@
+//! Issue 13's training keys and `--threads`: fractional update schedules make exactly the
+//! updates they say; the actor delay survives a resume; `wac train --threads 2` gives the same
+//! weights bit for bit run to run, and the same as `--threads 1` and as the library's
+//! one-thread default (the determinism of `tests/train.rs`).
+
+use std::path::Path;
+use std::process::Command;
+
+use wac::config::{Config, ConfigBuilder};
+use wac::train::{self, TrainOptions};
+
+/// Tiny runs; a batch of 128 so that the kernels split over two threads (parts of 32 columns
+/// at least: the pool is used from 64 columns on).
+const TINY: [&str; 9] = [
+    "train.learning_starts=200",
+    "train.batch_size=128",
+    "train.buffer_capacity=5000",
+    "train.eval_every=400",
+    "train.eval_episodes=2",
+    "task.episode_steps=300",
+    "eval.settle_steps=100",
+    "wac.withdraw_step=500",
+    "wac.bc_weight=0.5",
+];
+
+fn tiny(algo: &str, steps: u64, extra: &[&str]) -> Config {
+    let mut b = ConfigBuilder::new();
+    b.set(&format!("train.algo={algo}")).unwrap();
+    b.set(&format!("train.steps={steps}")).unwrap();
+    for s in TINY.iter().chain(extra) {
+        b.set(s).unwrap();
+    }
+    b.build().unwrap()
+}
+
+fn run(config: &Config, dir: &Path) -> train::TrainOutcome {
+    train::train(
+        config,
+        &TrainOptions {
+            out: Some(dir.to_path_buf()),
+            quiet: true,
+            ..TrainOptions::default()
+        },
+    )
+    .unwrap()
+}
+
+/// Every tensor of the run's latest checkpoint, as bits.
+fn weights(dir: &Path) -> Vec<(String, Vec<u32>)> {
+    let set = wac::nn::TensorSet::load(&dir.join("checkpoints/latest/model.safetensors")).unwrap();
+    set.names()
+        .map(|n| {
+            let shape = set.shape(n).unwrap().to_vec();
+            let v = set.get::<f32>(n, &shape).unwrap();
+            (n.to_string(), v.iter().map(|x| x.to_bits()).collect())
+        })
+        .collect()
+}
+
+/// The file without its last column (wall-clock time, which no seed can fix).
+fn without_wall_column(path: &Path) -> String {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').map_or(l, |(a, _)| a).to_string() + "\n")
+        .collect()
+}
+
+/// Updates the loop makes: `per_round` at every global step g (after the step) with
+/// g >= learning_starts and g a multiple of `every`.
+fn expected_updates(steps: u64, learning_starts: u64, every: u64, per_round: u64) -> u64 {
+    (1..=steps)
+        .filter(|g| *g >= learning_starts && g % every == 0)
+        .count() as u64
+        * per_round
+}
+
+#[test]
+fn fractional_schedules_make_exactly_the_updates_they_say() {
+    for (every, per_round, want) in [(1, 1, 401), (3, 2, 268), (10, 1, 41), (7, 3, 171)] {
+        let dir = tempfile::tempdir().unwrap();
+        let c = tiny(
+            "ddpg",
+            600,
+            &[
+                &format!("train.update_every={every}"),
+                &format!("train.updates_per_round={per_round}"),
+                "train.batch_size=16",
+            ],
+        );
+        let s = run(&c, dir.path()).summary;
+        assert_eq!(expected_updates(600, 200, every, per_round), want);
+        assert_eq!(
+            s.updates, want,
+            "update_every {every}, {per_round} per round"
+        );
+    }
+}
+
+#[test]
+fn an_actor_delay_resumes_exactly() {
+    let extra = [
+        "train.actor_every=3",
+        "train.update_every=2",
+        "train.batch_size=16",
+    ];
+    let straight = tempfile::tempdir().unwrap();
+    run(&tiny("wac", 900, &extra), straight.path());
+    let split = tempfile::tempdir().unwrap();
+    // 453 steps: 127 critic updates, so the resume starts between two actor steps.
+    run(&tiny("wac", 453, &extra), split.path());
+    train::train(
+        &tiny("wac", 900, &extra),
+        &TrainOptions {
+            resume: Some(split.path().to_path_buf()),
+            quiet: true,
+            ..TrainOptions::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        without_wall_column(&straight.path().join("episodes.csv")),
+        without_wall_column(&split.path().join("episodes.csv"))
+    );
+    assert_eq!(weights(straight.path()), weights(split.path()));
+    // The delay changes the run (it is not ignored).
+    let plain = tempfile::tempdir().unwrap();
+    run(
+        &tiny("wac", 900, &["train.update_every=2", "train.batch_size=16"]),
+        plain.path(),
+    );
+    assert_ne!(weights(straight.path()), weights(plain.path()));
+}
+
+/// `wac train` (the real binary) with `--threads` into `dir`.
+fn train_bin(dir: &Path, threads: &str) {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_wac"));
+    cmd.args([
+        "train",
+        "--algo",
+        "wac",
+        "--steps",
+        "500",
+        "-q",
+        "--no-report",
+    ])
+    .args(["--threads", threads, "--out"])
+    .arg(dir);
+    for s in TINY {
+        cmd.args(["--set", s]);
+    }
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn threads_give_the_same_weights_bit_for_bit() {
+    let dirs: Vec<_> = (0..4).map(|_| tempfile::tempdir().unwrap()).collect();
+    train_bin(dirs[0].path(), "2");
+    train_bin(dirs[1].path(), "2");
+    train_bin(dirs[2].path(), "1");
+    // The library's default (one thread, no pool): what the determinism test of
+    // tests/train.rs runs.
+    run(&tiny("wac", 500, &[]), dirs[3].path());
+    let w = weights(dirs[0].path());
+    assert!(w.len() >= 6, "actor, critic, targets, optimisers");
+    let episodes = without_wall_column(&dirs[0].path().join("episodes.csv"));
+    for (d, what) in dirs[1..]
+        .iter()
+        .zip(["--threads 2 again", "--threads 1", "library"])
+    {
+        assert_eq!(weights(d.path()), w, "{what}");
+        assert_eq!(
+            without_wall_column(&d.path().join("episodes.csv")),
+            episodes,
+            "{what}"
+        );
+    }
+}
+
+#[test]
+fn threads_zero_is_refused_naming_the_flag() {
+    let out = Command::new(env!("CARGO_BIN_EXE_wac"))
+        .args(["train", "--threads", "0", "--steps", "10"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--threads"), "{err}");
+}
