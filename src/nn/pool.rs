@@ -15,7 +15,7 @@
 //! The process has one pool ([`global`]), sized by [`set_threads`] before training starts (the
 //! default is one thread: the library alone never starts threads). A job that comes while
 //! another caller holds the pool runs on the caller alone, so concurrent users (tests) are safe
-//! and get the same numbers. Touches nothing else.
+//! and get the same numbers.
 
 use std::cell::UnsafeCell;
 use std::panic::{AssertUnwindSafe, catch_unwind};
