@@ -15,6 +15,9 @@
 //! A FIFO blocks the writer until a reader opens the other end, as it does for any program.
 //! Directories that must exist go through [`ensure_dir`], which names a path that is in the way.
 //! Checkpoint folders are swapped in whole by [`replace_dir`], the only other rename here.
+//! [`FolderLock`] keeps a run folder to one process; [`truncate_to`] and [`remove_tmp_files`]
+//! put a run folder back as its last checkpoint left it. A fail point (`WAC_FAIL_WRITES_AFTER`,
+//! see `failpoint`) makes writes fail as on a full disk, for the reliability tests.
 //! [`CsvLog`] keeps a run folder's line-oriented logs, flushed row by row.
 //!
 //! Nothing outside this module calls `rename` or creates an output file itself.
@@ -265,9 +268,8 @@ impl Output {
     pub fn commit(mut self) -> Result<()> {
         match std::mem::replace(&mut self.sink, Sink::Done) {
             Sink::Atomic { tmp, dest, out } => {
-                let result = out
-                    .into_inner()
-                    .map_err(|e| e.into_error())
+                let result = failpoint()
+                    .and_then(|_| out.into_inner().map_err(|e| e.into_error()))
                     .and_then(|f| f.sync_all());
                 if let Err(e) = result {
                     let _ = fs::remove_file(&tmp);
@@ -341,6 +343,13 @@ fn open_socket(path: &Path, _real: &Path) -> Result<Box<dyn Write + Send>> {
     )))
 }
 
+/// Make the entries of `dir` durable (best effort: not every file system can sync a folder).
+pub fn sync_dir(dir: &Path) {
+    if let Ok(d) = File::open(dir) {
+        d.sync_all().ok();
+    }
+}
+
 /// Make a rename durable (best effort: not every file system can sync a folder).
 fn sync_parent(path: &Path) {
     let dir = match path.parent() {
@@ -373,21 +382,157 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
 }
 
 /// Replace the directory `dst` by `src` as atomically as the file system allows: `dst` is
-/// moved aside, `src` renamed into place, the old one removed. A crash in between leaves
-/// either the old or the new directory under a known name.
+/// moved aside to `.<name>.old`, `src` renamed into place, the old one removed, the parent
+/// synced. A crash in between leaves the old directory at `.<name>.old` and the new one at
+/// `src`; calling `replace_dir` again with the same paths finishes the job (it is idempotent:
+/// with `src` gone, it only removes the old one).
 pub fn replace_dir(src: &Path, dst: &Path) -> Result<()> {
-    let old = tmp_path(dst);
-    if dst.exists() {
-        if old.exists() {
-            fs::remove_dir_all(&old).map_err(|e| Error::io(&old, e))?;
+    let old = old_dir_path(dst);
+    if src.exists() {
+        if dst.exists() {
+            if old.exists() {
+                fs::remove_dir_all(&old).map_err(|e| Error::io(&old, e))?;
+            }
+            fs::rename(dst, &old).map_err(|e| Error::io(dst, e))?;
         }
-        fs::rename(dst, &old).map_err(|e| Error::io(dst, e))?;
+        fs::rename(src, dst).map_err(|e| Error::io(dst, e))?;
+        sync_parent(dst);
     }
-    fs::rename(src, dst).map_err(|e| Error::io(dst, e))?;
     if old.exists() {
         fs::remove_dir_all(&old).map_err(|e| Error::io(&old, e))?;
     }
     Ok(())
+}
+
+/// Where [`replace_dir`] keeps the directory it replaces until the new one is in place.
+pub fn old_dir_path(dst: &Path) -> PathBuf {
+    let name = dst.file_name().unwrap_or_default().to_string_lossy();
+    dst.with_file_name(format!(".{name}.old"))
+}
+
+/// Is `name` a temporary of this module ([`tmp_path`]: `<name>.tmp<pid>`)?
+pub fn is_tmp_name(name: &str) -> bool {
+    name.rsplit_once(".tmp")
+        .is_some_and(|(_, pid)| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Remove the temporaries ([`is_tmp_name`]) a killed writer left in `dir` (not recursive);
+/// returns how many. Only for a folder this process owns (a held [`FolderLock`]).
+pub fn remove_tmp_files(dir: &Path) -> Result<usize> {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return Ok(0);
+    };
+    let mut n = 0;
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if is_tmp_name(&name) && e.file_type().is_ok_and(|t| t.is_file()) {
+            fs::remove_file(e.path()).map_err(|err| Error::io(e.path(), err))?;
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+/// Cut the regular file at `path` back to `len` bytes and sync it (a resumed run's logs lose
+/// the rows written after its checkpoint). An error if the file is shorter than `len`.
+pub fn truncate_to(path: &Path, len: u64) -> Result<()> {
+    let f = OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(|e| Error::io(path, e))?;
+    let have = f.metadata().map_err(|e| Error::io(path, e))?.len();
+    if have < len {
+        return Err(Error::Input(format!(
+            "{}: {have} bytes, shorter than the {len} bytes it had at the checkpoint (rows were lost)",
+            path.display()
+        )));
+    }
+    if have > len {
+        f.set_len(len)
+            .and_then(|_| f.sync_all())
+            .map_err(|e| Error::io(path, e))?;
+    }
+    Ok(())
+}
+
+/// An advisory lock on a folder: the file `wac.lock` in it, locked (`flock`) for as long as
+/// this value lives, holding the owner's pid. The kernel releases it when the process ends,
+/// however it ends (exit, panic, SIGKILL), so a stale lock cannot outlive its holder.
+#[derive(Debug)]
+pub struct FolderLock {
+    _file: File,
+    path: PathBuf,
+}
+
+/// The lock file of a folder.
+pub const LOCK_FILE: &str = "wac.lock";
+
+impl FolderLock {
+    /// Lock `dir` (which must exist), or a one-line error naming the pid of the process that
+    /// holds it.
+    pub fn acquire(dir: &Path) -> Result<FolderLock> {
+        use std::io::{Read, Seek};
+        let path = dir.join(LOCK_FILE);
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| Error::io(&path, e))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(fs::TryLockError::WouldBlock) => {
+                let mut text = String::new();
+                let _ = file.read_to_string(&mut text);
+                let pid = text.trim();
+                let holder = if pid.is_empty() || !pid.bytes().all(|b| b.is_ascii_digit()) {
+                    "another process".to_string()
+                } else {
+                    format!("process {pid}")
+                };
+                return Err(Error::Input(format!(
+                    "{}: in use by {holder} (lock {}); wait for it to end, or choose another --out",
+                    dir.display(),
+                    path.display()
+                )));
+            }
+            Err(fs::TryLockError::Error(e)) => return Err(Error::io(&path, e)),
+        }
+        file.set_len(0)
+            .and_then(|_| file.seek(io::SeekFrom::Start(0)))
+            .and_then(|_| writeln!(file, "{}", std::process::id()))
+            .and_then(|_| file.flush())
+            .map_err(|e| Error::io(&path, e))?;
+        Ok(FolderLock { _file: file, path })
+    }
+
+    /// The lock file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+/// The fail point of the reliability tests: with `WAC_FAIL_WRITES_AFTER=N` in the environment,
+/// the first N writes (an atomic file's commit, a CSV row, a sync) succeed and every later one
+/// fails with "No space left on device", as on a disk that filled up. Without the variable
+/// nothing fails. Documented in docs/reliability.md; read once per process.
+fn failpoint() -> io::Result<()> {
+    use std::sync::OnceLock;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static AFTER: OnceLock<Option<u64>> = OnceLock::new();
+    static COUNT: AtomicU64 = AtomicU64::new(0);
+    let after = AFTER.get_or_init(|| {
+        std::env::var("WAC_FAIL_WRITES_AFTER")
+            .ok()
+            .and_then(|v| v.trim().parse().ok())
+    });
+    match after {
+        Some(n) if COUNT.fetch_add(1, Ordering::Relaxed) >= *n => {
+            Err(io::Error::from_raw_os_error(28))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// A CSV file written a row at a time; each row is flushed to the OS so nothing is lost if
@@ -395,6 +540,8 @@ pub fn replace_dir(src: &Path, dst: &Path) -> Result<()> {
 pub struct CsvLog {
     path: PathBuf,
     out: BufWriter<File>,
+    /// Bytes in the file (written so far, flushed or not).
+    len: u64,
 }
 
 impl CsvLog {
@@ -404,6 +551,7 @@ impl CsvLog {
         let mut log = CsvLog {
             path: path.to_path_buf(),
             out: BufWriter::new(f),
+            len: 0,
         };
         log.row(header)?;
         Ok(log)
@@ -415,23 +563,38 @@ impl CsvLog {
             .append(true)
             .open(path)
             .map_err(|e| Error::io(path, e))?;
+        let len = f.metadata().map_err(|e| Error::io(path, e))?.len();
         Ok(CsvLog {
             path: path.to_path_buf(),
             out: BufWriter::new(f),
+            len,
         })
     }
 
     /// Write one line (without its newline) and flush it.
     pub fn row(&mut self, line: &str) -> Result<()> {
-        writeln!(self.out, "{line}")
+        failpoint()
+            .and_then(|_| writeln!(self.out, "{line}"))
             .and_then(|_| self.out.flush())
-            .map_err(|e| Error::io(&self.path, e))
+            .map_err(|e| Error::io(&self.path, e))?;
+        self.len += line.len() as u64 + 1;
+        Ok(())
+    }
+
+    /// Bytes in the file once flushed (a checkpoint records it; a resume cuts back to it).
+    pub fn len(&self) -> u64 {
+        self.len
+    }
+
+    /// True when nothing was written, not even a header.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
     }
 
     /// Flush and sync to disk.
     pub fn sync(&mut self) -> Result<()> {
-        self.out
-            .flush()
+        failpoint()
+            .and_then(|_| self.out.flush())
             .and_then(|_| self.out.get_ref().sync_all())
             .map_err(|e| Error::io(&self.path, e))
     }

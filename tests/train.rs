@@ -98,11 +98,13 @@ fn smoke_every_algorithm() {
             "summary.json",
             "checkpoints/latest/model.safetensors",
             "checkpoints/latest/state.json",
-            "checkpoints/latest/replay.safetensors",
             "checkpoints/best/model.safetensors",
         ] {
             assert!(dir.path().join(f).is_file(), "{algo}: {f}");
         }
+        // The replay log: one segment per checkpoint (300 and 600).
+        let segs = std::fs::read_dir(dir.path().join("checkpoints/replay")).unwrap();
+        assert_eq!(segs.count(), 2, "{algo}: replay segments");
         let (h, rows) = csv(&dir.path().join("episodes.csv"));
         assert_eq!(
             h,
@@ -313,9 +315,11 @@ fn ctrl_c_saves_a_checkpoint_and_resume_continues() {
     let stopped = summary["steps"].as_u64().unwrap();
     assert!(stopped > 0);
     assert!(
-        run_dir
-            .join("checkpoints/latest/replay.safetensors")
-            .is_file()
+        std::fs::read_dir(run_dir.join("checkpoints/replay"))
+            .unwrap()
+            .count()
+            >= 1,
+        "the replay is logged"
     );
 
     // Resume and go 200 steps further.

@@ -35,13 +35,14 @@ impl std::fmt::Display for Algo {
     }
 }
 
-/// When a checkpoint carries the replay buffer (needed to resume exactly).
+/// Which checkpoints log the replay buffer (append the transitions since the last logged
+/// checkpoint to `checkpoints/replay/`), so that a resume from them is exact.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ReplayCheckpoint {
-    /// On an interruption and at the end of the run (periodic checkpoints stay small).
+    /// Only on an interruption and at the end: a resume after SIGKILL refills from empty.
     Exit,
-    /// With every checkpoint.
+    /// Every checkpoint (the default): a resume is exact after any crash.
     Always,
     /// Never: a resume refills the buffer from empty.
     Never,

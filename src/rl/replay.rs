@@ -6,7 +6,9 @@
 //! time-limit cut still bootstraps unless `timeout_is_terminal` asks for PARL's behaviour.
 //! Storage is flat vectors of the training float type, grown as transitions arrive (a short run
 //! does not reserve the whole capacity); sampling writes straight into a preallocated
-//! [`Minibatch`] and allocates nothing.
+//! [`Minibatch`] and allocates nothing. For checkpoints, the transitions since the last one are
+//! cut out as a segment ([`Replay::segment`]) and a buffer is rebuilt from its segments
+//! ([`Replay::from_segments`]), so the buffer is never rewritten whole.
 //!
 //! Touches [`crate::nn`] (the float type, [`TensorSet`] for saving) and [`crate::rl::ac`].
 
@@ -47,6 +49,8 @@ pub struct Replay<T> {
     capacity: usize,
     len: usize,
     next: usize,
+    /// Transitions pushed so far (the next one is number `pushed`).
+    pushed: u64,
     s: Vec<T>,
     a: Vec<T>,
     r: Vec<T>,
@@ -76,6 +80,7 @@ impl<T: Float> Replay<T> {
             capacity: capacity.max(1),
             len: 0,
             next: 0,
+            pushed: 0,
             s: Vec::new(),
             a: Vec::new(),
             r: Vec::new(),
@@ -130,6 +135,7 @@ impl<T: Float> Replay<T> {
         }
         self.next = (self.next + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
+        self.pushed += 1;
     }
 
     /// Draw `batch.len()` transitions uniformly with replacement into `batch`; their indices go
@@ -176,9 +182,111 @@ impl<T: Float> Replay<T> {
         ]
     }
 
-    /// Write the buffer into `set` under `replay.*` (for exact resumption).
-    pub fn save_to(&self, set: &mut TensorSet) -> Result<()> {
-        let fields: [&Vec<T>; 8] = [
+    /// Transitions pushed since the buffer was made; transition `i` (counting from 0) lives in
+    /// slot `i % capacity` until it is overwritten.
+    pub fn pushed(&self) -> u64 {
+        self.pushed
+    }
+
+    /// The transitions numbered `from..self.pushed()` that are still held (older ones were
+    /// overwritten and are skipped) as one segment: a [`TensorSet`] under `replay.*`, with
+    /// metadata `replay.from` and `replay.to` (for the segment log of the checkpoints, which
+    /// makes the buffer recoverable without rewriting it whole).
+    pub fn segment(&self, from: u64) -> Result<TensorSet> {
+        let oldest = self.pushed - self.len as u64;
+        let from = from.clamp(oldest, self.pushed);
+        let n = (self.pushed - from) as usize;
+        let cap = self.capacity as u64;
+        let slots: Vec<usize> = (from..self.pushed).map(|i| (i % cap) as usize).collect();
+        let rows = |v: &[T], width: usize| -> Vec<T> {
+            let mut out = Vec::with_capacity(n * width);
+            for &k in &slots {
+                out.extend_from_slice(&v[k * width..(k + 1) * width]);
+            }
+            out
+        };
+        let mut set = TensorSet::new();
+        for ((name, width), v) in FIELDS.iter().zip(self.fields()) {
+            set.insert(&format!("replay.{name}"), &[n, *width], &rows(v, *width))?;
+        }
+        let mut integ = Vec::with_capacity(n * 3);
+        for &k in &slots {
+            integ.extend_from_slice(&self.integ[k * 3..k * 3 + 3]);
+        }
+        set.insert("replay.integ", &[n, 3], &integ)?;
+        set.set_meta("replay.from", from.to_string());
+        set.set_meta("replay.to", self.pushed.to_string());
+        Ok(set)
+    }
+
+    /// The numbers `(from, to)` of the transitions in a segment written by [`Replay::segment`].
+    pub fn segment_range(set: &TensorSet) -> Result<(u64, u64)> {
+        let meta = |k: &str| -> Result<u64> {
+            set.require_meta(k)?
+                .parse()
+                .map_err(|_| Error::Model(format!("{}: metadata {k} is not a count", set.origin())))
+        };
+        let (from, to) = (meta("replay.from")?, meta("replay.to")?);
+        if from > to {
+            return Err(Error::Model(format!(
+                "{}: replay segment from {from} to {to} runs backwards",
+                set.origin()
+            )));
+        }
+        Ok((from, to))
+    }
+
+    /// The buffer of `capacity` after `pushed` transitions, rebuilt from `segments` (in order,
+    /// each starting where the one before ended, together covering at least the transitions
+    /// still held, `pushed - min(pushed, capacity)..pushed`). Equal, slot for slot, to the
+    /// buffer that wrote them.
+    pub fn from_segments(capacity: usize, pushed: u64, segments: &[TensorSet]) -> Result<Self> {
+        let mut r = Replay::new(capacity);
+        let cap = r.capacity as u64;
+        let len = pushed.min(cap) as usize;
+        let need = pushed - len as u64;
+        r.len = len;
+        r.pushed = pushed;
+        r.next = (pushed % cap) as usize;
+        for ((_, width), v) in FIELDS.iter().zip(r.fields_mut()) {
+            v.resize(len * width, T::zero());
+        }
+        r.integ.resize(len * 3, 0.0);
+        let mut at = need;
+        for set in segments {
+            let (from, to) = Self::segment_range(set)?;
+            if from > at {
+                return Err(Error::Model(format!(
+                    "{}: replay segment starts at transition {from}, expected {at} or before (a segment is missing)",
+                    set.origin()
+                )));
+            }
+            let n = (to - from) as usize;
+            let skip = (at - from) as usize;
+            for ((name, width), v) in FIELDS.iter().zip(r.fields_mut()) {
+                let src = set.get::<T>(&format!("replay.{name}"), &[n, *width])?;
+                for j in skip..n {
+                    let k = ((from + j as u64) % cap) as usize;
+                    v[k * width..(k + 1) * width].copy_from_slice(&src[j * width..(j + 1) * width]);
+                }
+            }
+            let src = set.get::<f64>("replay.integ", &[n, 3])?;
+            for j in skip..n {
+                let k = ((from + j as u64) % cap) as usize;
+                r.integ[k * 3..k * 3 + 3].copy_from_slice(&src[j * 3..j * 3 + 3]);
+            }
+            at = at.max(to);
+        }
+        if at != pushed {
+            return Err(Error::Model(format!(
+                "replay segments end at transition {at}, the checkpoint needs {pushed}"
+            )));
+        }
+        Ok(r)
+    }
+
+    fn fields(&self) -> [&Vec<T>; 8] {
+        [
             &self.s,
             &self.a,
             &self.r,
@@ -187,56 +295,20 @@ impl<T: Float> Replay<T> {
             &self.trunc,
             &self.lambda,
             &self.a_w,
-        ];
-        for ((name, width), v) in FIELDS.iter().zip(fields) {
-            set.insert(&format!("replay.{name}"), &[self.len, *width], v)?;
-        }
-        set.insert(&format!("replay.{}", "integ"), &[self.len, 3], &self.integ)?;
-        set.set_meta("replay.capacity", self.capacity.to_string());
-        set.set_meta("replay.next", self.next.to_string());
-        Ok(())
+        ]
     }
 
-    /// Restore a buffer written by [`Replay::save_to`]; `capacity` must match.
-    pub fn load_from(set: &TensorSet, capacity: usize) -> Result<Self> {
-        let meta = |k: &str| -> Result<usize> {
-            set.require_meta(k)?
-                .parse()
-                .map_err(|_| Error::Model(format!("{}: metadata {k} is not a count", set.origin())))
-        };
-        let cap = meta("replay.capacity")?;
-        if cap != capacity {
-            return Err(Error::Model(format!(
-                "{}: replay capacity {cap} does not match train.buffer_capacity = {capacity}",
-                set.origin()
-            )));
-        }
-        let next = meta("replay.next")?;
-        let len = set
-            .shape("replay.r")
-            .and_then(|s| s.first().copied())
-            .ok_or_else(|| Error::Model(format!("{}: no replay.r tensor", set.origin())))?;
-        if len > cap || next >= cap || (len < cap && next != len) {
-            return Err(Error::Model(format!(
-                "{}: inconsistent replay ring (len {len}, next {next}, capacity {cap})",
-                set.origin()
-            )));
-        }
-        let get = |name: &str, width: usize| set.get::<T>(&format!("replay.{name}"), &[len, width]);
-        Ok(Replay {
-            capacity: cap,
-            len,
-            next,
-            s: get("s", OBS_DIM)?,
-            a: get("a", ACT_DIM)?,
-            r: get("r", 1)?,
-            s2: get("s2", OBS_DIM)?,
-            term: get("terminated", 1)?,
-            trunc: get("truncated", 1)?,
-            lambda: get("lambda", 1)?,
-            a_w: get("a_w", ACT_DIM)?,
-            integ: set.get::<f64>("replay.integ", &[len, 3])?,
-        })
+    fn fields_mut(&mut self) -> [&mut Vec<T>; 8] {
+        [
+            &mut self.s,
+            &mut self.a,
+            &mut self.r,
+            &mut self.s2,
+            &mut self.term,
+            &mut self.trunc,
+            &mut self.lambda,
+            &mut self.a_w,
+        ]
     }
 }
 
@@ -327,21 +399,65 @@ mod tests {
         assert_eq!(i1, i2);
     }
 
+    fn same<T: Float>(p: &Replay<T>, q: &Replay<T>) -> bool {
+        let bits = |r: &Replay<T>| -> Vec<f64> {
+            r.fields()
+                .iter()
+                .flat_map(|v| v.iter().map(|x| x.as_f64()))
+                .chain(r.integ.iter().copied())
+                .collect()
+        };
+        (p.capacity, p.len, p.next, p.pushed) == (q.capacity, q.len, q.next, q.pushed)
+            && bits(p)
+                .iter()
+                .zip(bits(q).iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+            && bits(p).len() == bits(q).len()
+    }
+
     #[test]
-    fn save_and_load_round_trip() {
+    fn segments_rebuild_the_ring_slot_for_slot() {
+        // Capacity 4, segments cut at 3, 5 and 11 pushes: the first ones wrapped over.
         let mut r = Replay::<f32>::new(4);
-        for k in 0..6 {
+        let mut segs = Vec::new();
+        let mut logged = 0;
+        for k in 0..11 {
             push(&mut r, k, k == 2, k == 5);
+            if [3, 5, 11].contains(&(k + 1)) {
+                let bytes = r.segment(logged).unwrap().to_bytes().unwrap();
+                segs.push(TensorSet::from_bytes(&bytes, "mem").unwrap());
+                logged = r.pushed();
+            }
         }
-        let mut set = TensorSet::new();
-        r.save_to(&mut set).unwrap();
-        let bytes = set.to_bytes().unwrap();
-        let back = TensorSet::from_bytes(&bytes, "mem").unwrap();
-        let q = Replay::<f32>::load_from(&back, 4).unwrap();
-        assert_eq!(
-            (q.len, q.next, &q.s, &q.trunc, &q.integ),
-            (r.len, r.next, &r.s, &r.trunc, &r.integ)
-        );
-        assert!(Replay::<f32>::load_from(&back, 5).is_err());
+        // Only what is still held is needed: the last segment alone suffices here.
+        let back = Replay::<f32>::from_segments(4, 11, &segs).unwrap();
+        assert!(same(&back, &r));
+        assert!(same(
+            &Replay::<f32>::from_segments(4, 11, &segs[2..]).unwrap(),
+            &r
+        ));
+        // Short of capacity: [0, 3) and [3, 5) rebuild the ring after 5 pushes.
+        let mut r5 = Replay::<f32>::new(4);
+        for k in 0..5 {
+            push(&mut r5, k, k == 2, k == 5);
+        }
+        assert!(same(
+            &Replay::<f32>::from_segments(4, 5, &segs[..2]).unwrap(),
+            &r5
+        ));
+        // A missing segment, or one short of the end, is an error naming it.
+        let e = Replay::<f32>::from_segments(4, 5, &segs[1..2]).unwrap_err();
+        assert!(e.to_string().contains("a segment is missing"), "{e}");
+        let e = Replay::<f32>::from_segments(4, 6, &segs[..2]).unwrap_err();
+        assert!(e.to_string().contains("end at transition 5"), "{e}");
+    }
+
+    #[test]
+    fn an_empty_segment_is_fine() {
+        let r = Replay::<f64>::new(8);
+        let set = r.segment(0).unwrap();
+        assert_eq!(Replay::<f64>::segment_range(&set).unwrap(), (0, 0));
+        let back = Replay::<f64>::from_segments(8, 0, &[set]).unwrap();
+        assert!(same(&back, &r));
     }
 }

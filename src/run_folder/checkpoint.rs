@@ -1,16 +1,30 @@
-//! Checkpoints: everything needed to evaluate a trained policy, or to resume training exactly.
+//! Checkpoints: everything needed to evaluate a trained policy, or to resume training exactly,
+//! even after the process was killed at any instant.
 //!
-//! A checkpoint is a folder, written whole and swapped into place atomically:
+//! A checkpoint folder holds:
 //!
 //! * `model.safetensors`: every network (actor, critic, their targets, the watcher's gain net)
 //!   and every Adam state, with metadata naming the format, its version, the algorithm, the step
 //!   and the resolved configuration (so the file alone is enough to fly the actor);
 //! * `state.json`: the loop's state (counters, the episode in progress, every random stream, the
-//!   noise and watcher state, the best evaluation so far, the format version);
-//! * `config.toml`: the resolved configuration;
-//! * `replay.safetensors` (optional): the replay buffer, for an exact resumption.
+//!   noise and watcher state, the best evaluation so far, the `learn.csv` accumulators, the
+//!   byte length of every CSV log, how much of the replay buffer is logged), with a CRC-32 of
+//!   its text, and every field range-checked on load ([`check_state`]);
+//! * `config.toml`: the resolved configuration.
 //!
-//! A run folder keeps two, `checkpoints/latest` and `checkpoints/best` ([`super::RunFolder`]).
+//! A run folder keeps two, `checkpoints/latest` and `checkpoints/best`, and the replay buffer as
+//! a log of segments, `checkpoints/replay/<from>-<to>.safetensors`: each checkpoint appends the
+//! transitions pushed since the one before (written and fsync'd before the checkpoint commits),
+//! and segments wholly overwritten in the ring are removed, so the buffer is never rewritten
+//! whole.
+//!
+//! [`commit`] writes a checkpoint as one unit: the segment, then `.latest.new/` (and
+//! `.best.new/`) staged and synced, then the marker `checkpoints/COMMIT` (written atomically: the
+//! commit point), then each staged folder renamed into place, then the marker removed. After a
+//! crash, [`recover`] (run at the next start, under the folder's lock) rolls a marked commit
+//! forward or drops an unmarked one, and removes every leftover: staged folders, the old
+//! folders a rename moved aside, temporaries, segments the committed state does not know. So
+//! `best` and `latest` never disagree, and nothing a crash leaves keeps a disk full.
 //!
 //! Touches [`crate::nn::TensorSet`], [`crate::fsio`], [`crate::rl`] and [`crate::config`].
 
@@ -37,8 +51,15 @@ pub const VERSION: u32 = 1;
 pub const MODEL_FILE: &str = "model.safetensors";
 /// The loop's state of a checkpoint folder.
 pub const STATE_FILE: &str = "state.json";
-/// The replay buffer of a checkpoint folder (optional).
-pub const REPLAY_FILE: &str = "replay.safetensors";
+/// The version of `state.json` (2: checksummed, with the replay log and the log lengths).
+pub const STATE_VERSION: u32 = 2;
+/// The commit marker in `checkpoints/`: present from the commit point until every staged
+/// folder is in place.
+pub const COMMIT_FILE: &str = "COMMIT";
+/// The replay segment log in `checkpoints/`.
+pub const REPLAY_DIR: &str = "replay";
+/// The names of the two checkpoint folders, in the order a commit puts them in place.
+const SLOTS: [&str; 2] = ["latest", "best"];
 
 /// The simulator state, as plain arrays.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -144,12 +165,50 @@ pub struct FirstSuccess {
     pub episodes: u64,
 }
 
+/// The byte length of each CSV log at a checkpoint (a resume cuts the logs back to it).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LogBytes {
+    /// `episodes.csv`.
+    pub episodes: u64,
+    /// `evals.csv`.
+    pub evals: u64,
+    /// `learn.csv`.
+    pub learn: u64,
+    /// `timing.csv`.
+    pub timing: u64,
+}
+
+/// What `learn.csv`'s next row is accumulating (saved so a resumed run writes the same rows).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LearnWindow {
+    /// Steps in the window.
+    pub steps: u64,
+    /// Sum of the blend weights.
+    pub lambda_sum: f64,
+    /// Steps with the watcher active.
+    pub lambda_active: u64,
+    /// Sums of the watcher's gain multipliers over the active steps.
+    pub mult_sum: Vec<f64>,
+    /// The last update's losses and means: critic, actor, behaviour cloning, Q, y, Q(s, mu(s)).
+    pub last_update: [f64; 6],
+    /// The last update's mean watcher Q, if a fine-tuning step ran.
+    pub watcher_q: Option<f64>,
+    /// Decision time in the window, us (for `summary.json`).
+    pub decision_us_sum: f64,
+    /// Decisions in the window.
+    pub decisions: u64,
+}
+
 /// The training loop's state (`state.json`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TrainState {
+    /// `crc32:XXXXXXXX`, the CRC-32 of the file's text with these 8 digits as zeros (filled in
+    /// when written, checked when read).
+    #[serde(default)]
+    pub checksum: String,
     /// [`FORMAT`].
     pub format: String,
-    /// [`VERSION`].
+    /// [`STATE_VERSION`].
     pub version: u32,
     /// Algorithm name.
     pub algo: String,
@@ -191,8 +250,15 @@ pub struct TrainState {
     pub consecutive_successes: u32,
     /// When hover success first held.
     pub first_success: Option<FirstSuccess>,
-    /// Whether `replay.safetensors` was written with this checkpoint.
-    pub replay_saved: bool,
+    /// Global step at which the replay buffer started filling (0; or the step of a resume
+    /// that had to refill it from empty).
+    pub replay_start: u64,
+    /// Transitions of the buffer (counted from `replay_start`) already in the segment log.
+    pub replay_logged: u64,
+    /// The CSV logs' byte lengths.
+    pub logs: LogBytes,
+    /// `learn.csv`'s accumulators.
+    pub window: LearnWindow,
 }
 
 impl TrainState {
@@ -201,8 +267,9 @@ impl TrainState {
     pub fn new(config: &Config, learner: EpisodeState) -> TrainState {
         let t = &config.train;
         TrainState {
+            checksum: String::new(),
             format: FORMAT.into(),
-            version: VERSION,
+            version: STATE_VERSION,
             algo: t.algo.name().into(),
             seed: t.seed,
             global_step: 0,
@@ -223,8 +290,21 @@ impl TrainState {
             best: None,
             consecutive_successes: 0,
             first_success: None,
-            replay_saved: false,
+            replay_start: 0,
+            replay_logged: 0,
+            logs: LogBytes::default(),
+            window: LearnWindow::default(),
         }
+    }
+
+    /// Transitions pushed into the replay buffer since it started.
+    pub fn replay_pushed(&self) -> u64 {
+        self.global_step.saturating_sub(self.replay_start)
+    }
+
+    /// Is the whole replay buffer in the segment log (an exact resume)?
+    pub fn replay_complete(&self) -> bool {
+        self.replay_logged == self.replay_pushed()
     }
 }
 
@@ -233,37 +313,473 @@ pub fn model_path(dir: &Path) -> PathBuf {
     dir.join(MODEL_FILE)
 }
 
-/// Write a checkpoint folder at `dir` atomically (built beside it, then swapped in).
-pub fn save(
-    dir: &Path,
-    config: &Config,
-    state: &TrainState,
-    mut model: TensorSet,
-    replay: Option<TensorSet>,
-) -> Result<()> {
-    let parent = dir
-        .parent()
-        .ok_or_else(|| Error::Other(format!("{}: no parent folder", dir.display())))?;
-    crate::fsio::ensure_dir(parent)?;
-    let name = dir.file_name().unwrap_or_default().to_string_lossy();
-    let staging = parent.join(format!(".{name}.new{}", std::process::id()));
-    if staging.exists() {
-        std::fs::remove_dir_all(&staging).map_err(|e| Error::io(&staging, e))?;
+/// What one checkpoint writes.
+pub struct Checkpoint<'a> {
+    /// The resolved configuration.
+    pub config: &'a Config,
+    /// The loop's state.
+    pub state: &'a TrainState,
+    /// The networks and optimisers.
+    pub model: TensorSet,
+    /// Also replace `best`.
+    pub best: bool,
+    /// The replay transitions to append to the segment log (from [`Replay::segment`]).
+    pub segment: Option<TensorSet>,
+}
+
+/// Commit a checkpoint of the run in `run` as one unit (the module's protocol). On an error
+/// before the commit point everything staged is removed and the last checkpoint stays; the
+/// caller holds the folder's lock.
+pub fn commit(run: &super::RunFolder, c: Checkpoint<'_>) -> Result<()> {
+    let root = run.checkpoints();
+    fsio::ensure_dir(&root)?;
+    let mut model = c.model;
+    set_model_meta(&mut model, c.config, c.state)?;
+    let mut slots = vec![SLOTS[0]];
+    if c.best {
+        slots.push(SLOTS[1]);
     }
-    crate::fsio::ensure_dir(&staging)?;
-    let config_text = config.to_toml()?;
+    let mut written = Vec::new();
+    let staged = (|| -> Result<()> {
+        if let Some(seg) = &c.segment {
+            let (from, to) = Replay::<Real>::segment_range(seg)?;
+            if to > from {
+                let dir = root.join(REPLAY_DIR);
+                fsio::ensure_dir(&dir)?;
+                let path = dir.join(segment_name(from, to));
+                written.push(path.clone());
+                seg.save(&path)?;
+            }
+        }
+        for slot in &slots {
+            let dir = staged_dir(&root, slot);
+            written.push(dir.clone());
+            write_folder(&dir, c.config, c.state, &model)?;
+        }
+        fsio::write_atomic_str(
+            &root.join(COMMIT_FILE),
+            &format!("{}\n", c.state.global_step),
+        )
+    })();
+    if let Err(e) = staged {
+        for p in written {
+            let _ = if p.is_dir() {
+                std::fs::remove_dir_all(&p)
+            } else {
+                std::fs::remove_file(&p)
+            };
+        }
+        return Err(e);
+    }
+    roll_forward(&root)?;
+    prune_segments(run, c.state)
+}
+
+/// Put every staged folder in place and remove the commit marker (idempotent).
+fn roll_forward(root: &Path) -> Result<()> {
+    for slot in SLOTS {
+        fsio::replace_dir(&staged_dir(root, slot), &root.join(slot))?;
+    }
+    let marker = root.join(COMMIT_FILE);
+    std::fs::remove_file(&marker).map_err(|e| Error::io(&marker, e))?;
+    fsio::sync_dir(root);
+    Ok(())
+}
+
+/// Finish or undo a checkpoint commit a crash interrupted, and remove every leftover of one
+/// (see the module doc). Returns what it did, for the terminal (empty: nothing to do).
+pub fn recover(run: &super::RunFolder) -> Result<Vec<String>> {
+    let root = run.checkpoints();
+    let mut done = Vec::new();
+    let removed = fsio::remove_tmp_files(run.path())?;
+    if removed > 0 {
+        done.push(format!("removed {removed} unfinished file(s)"));
+    }
+    if !root.is_dir() {
+        return Ok(done);
+    }
+    if root.join(COMMIT_FILE).is_file() {
+        roll_forward(&root)?;
+        done.push("finished the interrupted checkpoint commit".into());
+    }
+    let mut stale = 0;
+    for e in std::fs::read_dir(&root)
+        .map_err(|e| Error::io(&root, e))?
+        .flatten()
+    {
+        let name = e.file_name().to_string_lossy().into_owned();
+        // Staged or moved-aside folders (`.latest.new`, `.best.old`, and the `.latest.new<pid>`
+        // and `latest.tmp<pid>` of older versions) and temporaries.
+        let leftover = (name.starts_with('.') && SLOTS.iter().any(|s| name[1..].starts_with(s)))
+            || fsio::is_tmp_name(&name);
+        if leftover {
+            let p = e.path();
+            let r = if p.is_dir() {
+                std::fs::remove_dir_all(&p)
+            } else {
+                std::fs::remove_file(&p)
+            };
+            r.map_err(|err| Error::io(&p, err))?;
+            stale += 1;
+        }
+    }
+    for dir in [
+        run.latest(),
+        run.best(),
+        root.join(REPLAY_DIR),
+        root.clone(),
+    ] {
+        stale += fsio::remove_tmp_files(&dir)?;
+    }
+    if stale > 0 {
+        done.push(format!(
+            "removed {stale} leftover(s) of an interrupted checkpoint"
+        ));
+    }
+    Ok(done)
+}
+
+/// `.<slot>.new`, where a commit stages a checkpoint folder.
+fn staged_dir(root: &Path, slot: &str) -> PathBuf {
+    root.join(format!(".{slot}.new"))
+}
+
+/// A segment's file name: its first and one-past-last transition numbers.
+fn segment_name(from: u64, to: u64) -> String {
+    format!("{from:012}-{to:012}.safetensors")
+}
+
+/// The segment files of the log, as (from, to, path), sorted by `from`.
+fn segments(run: &super::RunFolder) -> Result<Vec<(u64, u64, PathBuf)>> {
+    let dir = run.checkpoints().join(REPLAY_DIR);
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return Ok(Vec::new());
+    };
+    let mut v = Vec::new();
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let parsed = name.strip_suffix(".safetensors").and_then(|n| {
+            let (a, b) = n.split_once('-')?;
+            Some((a.parse::<u64>().ok()?, b.parse::<u64>().ok()?))
+        });
+        if let Some((from, to)) = parsed {
+            v.push((from, to, e.path()));
+        }
+    }
+    v.sort();
+    Ok(v)
+}
+
+/// Remove the segments the state `st` does not need: wholly overwritten in the ring, or
+/// beyond what it logged (written by a commit that never happened).
+pub fn prune_segments(run: &super::RunFolder, st: &TrainState) -> Result<()> {
+    let capacity = capacity_of(run)?;
+    let pushed = st.replay_pushed();
+    let need_from = pushed - pushed.min(capacity);
+    for (_, to, path) in segments(run)? {
+        // Beyond what the state logged (a commit that never happened), or wholly overwritten.
+        if to > st.replay_logged || to <= need_from {
+            std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// Remove every segment (a resume that refills the buffer from empty starts a new log).
+pub fn clear_segments(run: &super::RunFolder) -> Result<()> {
+    for (_, _, path) in segments(run)? {
+        std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+    }
+    Ok(())
+}
+
+/// The replay capacity of the run (from its `config.toml`).
+fn capacity_of(run: &super::RunFolder) -> Result<u64> {
+    Ok(run.read_config()?.train.buffer_capacity.max(1) as u64)
+}
+
+/// The replay buffer of the state `st`, rebuilt from the segment log; `None` if the state's
+/// buffer is not wholly logged (a checkpoint of `train.checkpoint_replay = "exit"` or
+/// `"never"`).
+pub fn load_replay(
+    run: &super::RunFolder,
+    st: &TrainState,
+    capacity: usize,
+) -> Result<Option<Replay<Real>>> {
+    if !st.replay_complete() {
+        return Ok(None);
+    }
+    let pushed = st.replay_pushed();
+    let need_from = pushed - pushed.min(capacity.max(1) as u64);
+    let mut sets = Vec::new();
+    for (_, to, path) in segments(run)? {
+        if to > need_from && to <= pushed {
+            sets.push(TensorSet::load(&path)?);
+        }
+    }
+    Replay::from_segments(capacity, pushed, &sets)
+        .map(Some)
+        .map_err(|e| {
+            Error::Model(format!(
+                "{}: {e}",
+                run.checkpoints().join(REPLAY_DIR).display()
+            ))
+        })
+}
+
+/// Name the format, version, algorithm, step and configuration in the model's metadata.
+fn set_model_meta(model: &mut TensorSet, config: &Config, state: &TrainState) -> Result<()> {
     model.set_meta("checkpoint_format", FORMAT);
     model.set_meta("checkpoint_version", VERSION.to_string());
     model.set_meta("algo", state.algo.clone());
     model.set_meta("global_step", state.global_step.to_string());
-    model.set_meta("config_toml", config_text.clone());
-    model.save(&model_path(&staging))?;
-    if let Some(r) = replay {
-        r.save(&staging.join(REPLAY_FILE))?;
+    model.set_meta("config_toml", config.to_toml()?);
+    Ok(())
+}
+
+/// Write a checkpoint folder at `dir` (a new folder; every file synced).
+fn write_folder(dir: &Path, config: &Config, state: &TrainState, model: &TensorSet) -> Result<()> {
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    fsio::write_json(&staging.join(STATE_FILE), state)?;
-    fsio::write_atomic_str(&staging.join(super::CONFIG_FILE), &config_text)?;
+    fsio::ensure_dir(dir)?;
+    model.save(&model_path(dir))?;
+    fsio::write_atomic_str(&dir.join(STATE_FILE), &state_text(state)?)?;
+    fsio::write_atomic_str(&dir.join(super::CONFIG_FILE), &config.to_toml()?)
+}
+
+/// Write a checkpoint folder at `dir` atomically (built beside it, then swapped in), without a
+/// run folder around it (tests, tools).
+pub fn save(dir: &Path, config: &Config, state: &TrainState, mut model: TensorSet) -> Result<()> {
+    let parent = dir
+        .parent()
+        .ok_or_else(|| Error::Other(format!("{}: no parent folder", dir.display())))?;
+    fsio::ensure_dir(parent)?;
+    set_model_meta(&mut model, config, state)?;
+    let name = dir.file_name().unwrap_or_default().to_string_lossy();
+    let staging = parent.join(format!(".{name}.new"));
+    write_folder(&staging, config, state, &model)?;
     fsio::replace_dir(&staging, dir)
+}
+
+/// The placeholder of the checksum while it is computed.
+const CRC_BLANK: &str = "crc32:00000000";
+/// The checksum's key as written.
+const CRC_KEY: &str = "\"checksum\": \"";
+
+/// `state.json`'s text, checksummed.
+pub fn state_text(state: &TrainState) -> Result<String> {
+    let mut st = state.clone();
+    st.checksum = CRC_BLANK.into();
+    let text = serde_json::to_string_pretty(&st)
+        .map_err(|e| Error::Other(format!("{STATE_FILE}: cannot serialise: {e}")))?
+        + "\n";
+    let crc = crc32fast::hash(text.as_bytes());
+    Ok(text.replacen(CRC_BLANK, &format!("crc32:{crc:08x}"), 1))
+}
+
+/// Parse `state.json`'s text (named `path` in messages): the checksum must match and the
+/// format be this one.
+pub fn parse_state(text: &str, path: &Path) -> Result<TrainState> {
+    let bad = |what: String| Error::Model(format!("{}: {what}", path.display()));
+    let at = text
+        .find(CRC_KEY)
+        .map(|i| i + CRC_KEY.len())
+        .filter(|&i| text.get(i..i + CRC_BLANK.len()).is_some())
+        .ok_or_else(|| bad("no checksum; written by an older wac, or edited".into()))?;
+    let stored = &text[at..at + CRC_BLANK.len()];
+    let blanked = format!(
+        "{}{CRC_BLANK}{}",
+        &text[..at],
+        &text[at + CRC_BLANK.len()..]
+    );
+    let want = format!("crc32:{:08x}", crc32fast::hash(blanked.as_bytes()));
+    if stored != want {
+        return Err(bad(format!(
+            "checksum {stored} does not match the contents ({want}): the file was edited or is damaged"
+        )));
+    }
+    let s: TrainState = serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;
+    if s.format != FORMAT || s.version != STATE_VERSION {
+        return Err(bad(format!(
+            "format {} version {}; this wac resumes {FORMAT} version {STATE_VERSION}",
+            s.format, s.version
+        )));
+    }
+    Ok(s)
+}
+
+/// Load the training state of a checkpoint folder (checksum and format checked; see
+/// [`check_state`] for the ranges).
+pub fn load_state(dir: &Path) -> Result<TrainState> {
+    let path = dir.join(STATE_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    parse_state(&text, &path)
+}
+
+/// Check every field of the state `s` (read from `path`) against the weights it was saved with
+/// (`model`, with the configuration `saved` it carries) and the configuration `config` it is to
+/// continue with: a one-line error naming the first field out of range.
+pub fn check_state(
+    s: &TrainState,
+    path: &Path,
+    model: &TensorSet,
+    saved: &Config,
+    config: &Config,
+) -> Result<()> {
+    let fail = |what: String| {
+        Err(Error::Model(format!(
+            "{}: {what}; the file was edited or is damaged",
+            path.display()
+        )))
+    };
+    let finite = |x: f64| x.is_finite();
+    let nonneg = |x: f64| x.is_finite() && x >= 0.0;
+    let weights_algo = model.meta("algo").unwrap_or("");
+    if s.algo != weights_algo {
+        return fail(format!(
+            "algo = \"{}\" but the weights are of `{weights_algo}`",
+            s.algo
+        ));
+    }
+    if s.algo != config.train.algo.name() {
+        return fail(format!(
+            "algo = \"{}\" but the run's configuration trains `{}`",
+            s.algo, config.train.algo
+        ));
+    }
+    if s.seed != config.train.seed {
+        return fail(format!(
+            "seed = {} but the run's configuration has train.seed = {}",
+            s.seed, config.train.seed
+        ));
+    }
+    let g = s.global_step;
+    let weights_step = model.meta("global_step").unwrap_or("");
+    if weights_step != g.to_string() {
+        return fail(format!(
+            "global_step = {g} but the weights were saved at step {weights_step}"
+        ));
+    }
+    let t = &saved.train;
+    if g > t.steps {
+        return fail(format!(
+            "global_step = {g} exceeds the {} steps the checkpoint's run was set to",
+            t.steps
+        ));
+    }
+    let checks: [(&str, u64, u64); 8] = [
+        ("episodes", s.episodes, g),
+        ("crashes", s.crashes, s.episodes),
+        (
+            "updates",
+            s.updates,
+            g / t.update_every.max(1) * t.updates_per_round as u64,
+        ),
+        ("decisions", s.decisions, g),
+        ("evaluations", s.evaluations, g),
+        (
+            "successful_evaluations",
+            s.successful_evaluations,
+            s.evaluations,
+        ),
+        (
+            "consecutive_successes",
+            u64::from(s.consecutive_successes),
+            s.successful_evaluations,
+        ),
+        ("replay_start", s.replay_start, g),
+    ];
+    for (name, value, most) in checks {
+        if value > most {
+            return fail(format!("{name} = {value} exceeds {most}"));
+        }
+    }
+    if s.replay_logged > s.replay_pushed() {
+        return fail(format!(
+            "replay_logged = {} exceeds the {} transitions pushed",
+            s.replay_logged,
+            s.replay_pushed()
+        ));
+    }
+    for (name, x) in [
+        ("wall_seconds", s.wall_seconds),
+        ("update_us_total", s.update_us_total),
+        ("decision_us_total", s.decision_us_total),
+        ("window.decision_us_sum", s.window.decision_us_sum),
+    ] {
+        if !nonneg(x) {
+            return fail(format!("{name} = {x} is not a finite time >= 0"));
+        }
+    }
+    if let Some(f) = s.first_success
+        && (f.step > g || f.episodes > s.episodes || !nonneg(f.wall_seconds))
+    {
+        return fail(format!(
+            "first_success (step {}, episodes {}, {} s) lies beyond the run",
+            f.step, f.episodes, f.wall_seconds
+        ));
+    }
+    if let Some(b) = s.best
+        && (b.step > g || !(0.0..=1.0).contains(&b.time_in_band) || !finite(b.return_mean))
+    {
+        return fail(format!(
+            "best (step {}, time in band {}, return {}) is out of range",
+            b.step, b.time_in_band, b.return_mean
+        ));
+    }
+    let Some(e) = &s.episode else {
+        return fail("no episode in progress".into());
+    };
+    let sim = &e.sim;
+    let sim_finite = [
+        &sim.p[..],
+        &sim.v,
+        &sim.omega,
+        &sim.r,
+        &sim.b,
+        &sim.rotor,
+        &[sim.power],
+    ]
+    .iter()
+    .all(|xs| xs.iter().all(|x| x.is_finite()));
+    if e.t >= config.task.episode_steps
+        || !finite(e.ret)
+        || !(0.0..=e.t as f64 + 1e-9).contains(&e.lambda_sum)
+        || e.obs.len() != crate::task::OBS_DIM
+        || !e.obs.iter().all(|x| x.is_finite())
+        || !sim_finite
+    {
+        return fail(format!(
+            "the episode in progress (step {}, return {}, {} observations) is out of range",
+            e.t,
+            e.ret,
+            e.obs.len()
+        ));
+    }
+    let l = &s.learner;
+    if !l.noise.iter().chain(&l.integ).all(|x| x.is_finite()) {
+        return fail("the learner's noise or integrators are not finite".into());
+    }
+    let w = &s.window;
+    if w.steps > g
+        || w.lambda_active > w.steps
+        || w.decisions > g
+        || !(0.0..=w.steps as f64 + 1e-9).contains(&w.lambda_sum)
+        || !(w.mult_sum.is_empty() || w.mult_sum.len() == crate::pid::N_ADJUSTABLE)
+        || !w
+            .mult_sum
+            .iter()
+            .chain(&w.last_update)
+            .all(|x| x.is_finite())
+        || !w.watcher_q.is_none_or(finite)
+    {
+        return fail(format!(
+            "the learn.csv window ({} steps, lambda sum {}) is out of range",
+            w.steps, w.lambda_sum
+        ));
+    }
+    Ok(())
 }
 
 /// Find the checkpoint folder behind `path`: a checkpoint folder itself, a run folder (its
@@ -314,29 +830,6 @@ pub fn load_model(dir: &Path) -> Result<(TensorSet, Config)> {
     b.overlay_str(text, &format!("{} (config)", path.display()))?;
     let config = b.build()?;
     Ok((set, config))
-}
-
-/// Load the training state of a checkpoint folder.
-pub fn load_state(dir: &Path) -> Result<TrainState> {
-    let path = dir.join(STATE_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-    let s: TrainState = serde_json::from_str(&text)
-        .map_err(|e| Error::Model(format!("{}: {e}", path.display())))?;
-    if s.format != FORMAT || s.version != VERSION {
-        return Err(Error::Model(format!(
-            "{}: format {} version {}; this wac reads {FORMAT} version {VERSION}",
-            path.display(),
-            s.format,
-            s.version
-        )));
-    }
-    Ok(s)
-}
-
-/// The replay buffer saved with a checkpoint folder, holding at most `capacity` transitions.
-pub fn load_replay(dir: &Path, capacity: usize) -> Result<Replay<Real>> {
-    let set = TensorSet::load(&dir.join(REPLAY_FILE))?;
-    Replay::load_from(&set, capacity)
 }
 
 /// The actor of a checkpoint (for evaluation and flight), with the checkpoint's configuration.
@@ -406,7 +899,7 @@ mod tests {
         let mut model = TensorSet::new();
         learner.save_to(&mut model).unwrap();
         let state = TrainState::new(config, learner.episode_state());
-        save(dir, config, &state, model, None).unwrap();
+        save(dir, config, &state, model).unwrap();
     }
 
     #[test]

@@ -9,7 +9,7 @@
 //! ([`Column::optional`]) may be missing (files written by hand or by tools need only the
 //! columns the readers use); they read as `None`.
 //!
-//! Touches [`crate::fsio`] (the logs, the atomic rewrite on resume).
+//! Touches [`crate::fsio`] (the logs, cut back to a checkpoint's length on resume).
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -51,8 +51,6 @@ pub trait Row: Sized {
     const FILE: &'static str;
     /// The columns, in the order they are written.
     const COLUMNS: &'static [Column];
-    /// The column holding the global step (rows past a checkpoint's step are dropped on resume).
-    const STEP_COLUMN: &'static str;
     /// Write the fields, one call per column, in [`Row::COLUMNS`] order.
     fn write(&self, w: &mut RowWriter);
     /// Read the fields, one call per column, in [`Row::COLUMNS`] order.
@@ -274,19 +272,25 @@ impl<R: Row> Log<R> {
         })
     }
 
-    /// Reopen the file in `dir` to continue a run from the checkpoint at `step`: rows written
-    /// after that step are dropped first (the header stays).
-    pub fn resume(dir: &Path, step: u64) -> Result<Self> {
+    /// Reopen the file in `dir` to continue a run from a checkpoint that saw it `len` bytes
+    /// long: what was written after the checkpoint (rows, or part of one) is cut off first.
+    pub fn resume(dir: &Path, len: u64) -> Result<Self> {
         let path = dir.join(R::FILE);
-        let col = R::COLUMNS
-            .iter()
-            .position(|c| c.name == R::STEP_COLUMN)
-            .unwrap_or(0);
-        truncate_after(&path, col, step)?;
+        fsio::truncate_to(&path, len)?;
         Ok(Log {
             csv: CsvLog::append(&path)?,
             row: PhantomData,
         })
+    }
+
+    /// Bytes in the file.
+    pub fn len(&self) -> u64 {
+        self.csv.len()
+    }
+
+    /// True when nothing was written, not even a header.
+    pub fn is_empty(&self) -> bool {
+        self.csv.is_empty()
     }
 
     /// Append one row.
@@ -298,23 +302,4 @@ impl<R: Row> Log<R> {
     pub fn sync(&mut self) -> Result<()> {
         self.csv.sync()
     }
-}
-
-/// Keep the header and the rows whose column `col` is at most `step`.
-fn truncate_after(path: &Path, col: usize, step: u64) -> Result<()> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let mut out = String::with_capacity(text.len());
-    for (i, line) in text.lines().enumerate() {
-        let keep = i == 0
-            || line
-                .split(',')
-                .nth(col)
-                .and_then(|x| x.parse::<u64>().ok())
-                .is_some_and(|s| s <= step);
-        if keep {
-            out.push_str(line);
-            out.push('\n');
-        }
-    }
-    fsio::write_atomic_str(path, &out)
 }

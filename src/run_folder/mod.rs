@@ -8,13 +8,17 @@
 //!   learn.csv            the learner every 1,000 steps         (rows::LearnRow)
 //!   timing.csv           wall and update times every 10,000    (rows::TimingRow)
 //!   summary.json         what the run did                      (summary::Summary)
+//!   wac.lock             held (flock) by the process writing the run, with its pid
 //!   checkpoints/latest/  the last checkpoint (checkpoint)
 //!   checkpoints/best/    the best evaluation's checkpoint
+//!   checkpoints/replay/  the replay buffer's segment log
 //!   report/              the hover report of `wac train` (eval::write_report)
 //! ```
 //!
-//! [`RunFolder`] names the paths, creates a new run or reopens one to resume, and reads and
-//! writes `config.toml`; [`Logs`] holds the four CSV files open while training. The CSV rows
+//! [`RunFolder`] names the paths, creates a new run or reopens one to resume (either under the
+//! folder's lock, [`fsio::FolderLock`]: one writing process at a time, a second one refused
+//! naming the holder's pid), and reads and writes `config.toml`; [`Logs`] holds the four CSV
+//! files open while training. The CSV rows
 //! ([`rows`]) name their columns once, for the writer and for the readers (`wac report`,
 //! `wac experiment --merge`), over the typed CSV layer of [`csv`]. [`summary`] owns
 //! `summary.json` and [`checkpoint`] the checkpoint folders.
@@ -31,7 +35,8 @@ use std::path::{Path, PathBuf};
 
 use crate::config::{Config, ConfigBuilder};
 use crate::error::{Error, Result};
-use crate::fsio;
+use crate::fsio::{self, FolderLock};
+use checkpoint::LogBytes;
 use csv::Log;
 pub use rows::{EpisodeRow, EvalRow, LearnRow, TimingRow};
 pub use summary::Summary;
@@ -54,8 +59,13 @@ impl RunFolder {
     }
 
     /// A new run folder at `dir` (created if needed), or `runs_root/<algo>-s<seed>-<time>/`
-    /// without one; an error if it already holds a run. Writes `config.toml`.
-    pub fn create(dir: Option<&Path>, runs_root: &Path, config: &Config) -> Result<RunFolder> {
+    /// without one, locked for this process; an error if it already holds a run or another
+    /// process has it. Writes `config.toml`.
+    pub fn create(
+        dir: Option<&Path>,
+        runs_root: &Path,
+        config: &Config,
+    ) -> Result<(RunFolder, FolderLock)> {
         let dir = match dir {
             Some(d) => d.to_path_buf(),
             None => fresh_dir(
@@ -69,15 +79,47 @@ impl RunFolder {
             ),
         };
         crate::fsio::ensure_dir(&dir)?;
+        let lock = FolderLock::acquire(&dir)?;
         let run = RunFolder { dir };
-        if run.checkpoints().exists() {
+        let ck = run.checkpoints();
+        if [run.latest(), run.best(), ck.join(checkpoint::COMMIT_FILE)]
+            .iter()
+            .any(|p| p.exists())
+        {
             return Err(Error::Input(format!(
                 "{}: already holds a run (checkpoints/); resume it with --resume or choose another --out",
                 run.dir.display()
             )));
         }
+        // What a run stopped before its first checkpoint left (a segment, staged folders).
+        if ck.exists() {
+            std::fs::remove_dir_all(&ck).map_err(|e| Error::io(&ck, e))?;
+        }
+        fsio::remove_tmp_files(&run.dir)?;
         run.write_config(config)?;
-        Ok(run)
+        Ok((run, lock))
+    }
+
+    /// The run folder at `dir` reopened to resume it, locked for this process, with what a
+    /// crash left put right ([`checkpoint::recover`]); returns what was put right, for the
+    /// terminal.
+    pub fn reopen(dir: &Path) -> Result<(RunFolder, FolderLock, Vec<String>)> {
+        if !dir.is_dir() {
+            return Err(Error::Input(format!(
+                "{}: no such run folder to resume",
+                dir.display()
+            )));
+        }
+        let lock = FolderLock::acquire(dir)?;
+        let run = RunFolder::at(dir);
+        let done = checkpoint::recover(&run)?;
+        if !run.resumable() {
+            return Err(Error::Input(format!(
+                "{}: no checkpoint to resume from (the run stopped before its first, at train.eval_every steps); start it again with --out",
+                dir.display()
+            )));
+        }
+        Ok((run, lock, done))
     }
 
     /// Is `dir` a run folder of `wac train` (a `config.toml` and an `episodes.csv`)?
@@ -196,16 +238,26 @@ impl Logs {
         })
     }
 
-    /// The logs of a run resumed from the checkpoint at `step`, without the rows written after
-    /// it.
-    pub fn resume(run: &RunFolder, step: u64) -> Result<Logs> {
+    /// The logs of a run resumed from a checkpoint that saw them `len` bytes long, without
+    /// what was written after it.
+    pub fn resume(run: &RunFolder, len: &LogBytes) -> Result<Logs> {
         let d = run.path();
         Ok(Logs {
-            episodes: Log::resume(d, step)?,
-            evals: Log::resume(d, step)?,
-            learn: Log::resume(d, step)?,
-            timing: Log::resume(d, step)?,
+            episodes: Log::resume(d, len.episodes)?,
+            evals: Log::resume(d, len.evals)?,
+            learn: Log::resume(d, len.learn)?,
+            timing: Log::resume(d, len.timing)?,
         })
+    }
+
+    /// The byte length of every log (for a checkpoint).
+    pub fn bytes(&self) -> LogBytes {
+        LogBytes {
+            episodes: self.episodes.len(),
+            evals: self.evals.len(),
+            learn: self.learn.len(),
+            timing: self.timing.len(),
+        }
     }
 
     /// Flush and sync every log.
@@ -271,17 +323,24 @@ mod tests {
     fn a_folder_with_a_run_is_not_reused() {
         let tmp = tempfile::tempdir().unwrap();
         let c = Config::embedded();
-        let run = RunFolder::create(Some(&tmp.path().join("r")), tmp.path(), &c).unwrap();
+        let (run, lock) = RunFolder::create(Some(&tmp.path().join("r")), tmp.path(), &c).unwrap();
         assert_eq!(run.read_config().unwrap(), c);
         assert!(!RunFolder::is_run_folder(run.path()), "no episodes.csv yet");
         Logs::create(&run).unwrap();
         assert!(RunFolder::is_run_folder(run.path()));
         std::fs::create_dir_all(run.latest()).unwrap();
+        // Held by this run: refused naming the holder.
+        let e = RunFolder::create(Some(run.path()), tmp.path(), &c)
+            .unwrap_err()
+            .to_string();
+        let pid = std::process::id();
+        assert!(e.contains(&format!("in use by process {pid}")), "{e}");
+        drop(lock);
         let e = RunFolder::create(Some(run.path()), tmp.path(), &c)
             .unwrap_err()
             .to_string();
         assert!(e.contains("already holds a run"), "{e}");
-        let named = RunFolder::create(None, tmp.path(), &c).unwrap();
+        let (named, _lock) = RunFolder::create(None, tmp.path(), &c).unwrap();
         assert!(named.name().starts_with("wac-s0-"), "{}", named.name());
     }
 }

@@ -50,7 +50,6 @@ impl Row for EpisodeRow {
         req("mean_lambda"),
         req("wall_seconds"),
     ];
-    const STEP_COLUMN: &'static str = "global_step";
 
     fn write(&self, w: &mut RowWriter) {
         w.int(self.episode);
@@ -123,7 +122,6 @@ impl Row for EvalRow {
         opt("hover_success"),
         opt("wall_seconds"),
     ];
-    const STEP_COLUMN: &'static str = "global_step";
 
     fn write(&self, w: &mut RowWriter) {
         w.int(self.global_step);
@@ -207,7 +205,6 @@ impl Row for LearnRow {
         req("m_kp_xy"),
         req("m_kd_xy"),
     ];
-    const STEP_COLUMN: &'static str = "global_step";
 
     fn write(&self, w: &mut RowWriter) {
         w.int(self.global_step);
@@ -287,7 +284,6 @@ impl Row for TimingRow {
         opt("decision_mean_us"),
         opt("steps_per_second"),
     ];
-    const STEP_COLUMN: &'static str = "steps";
 
     fn write(&self, w: &mut RowWriter) {
         w.int(self.steps);

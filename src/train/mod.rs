@@ -10,11 +10,15 @@
 //! `save_checkpoint`.
 //!
 //! Every `eval_every` steps the deterministic actor alone flies fixed evaluation episodes on
-//! its own environment, and a checkpoint is written (`latest`, and `best` when the evaluation
-//! is the best so far). SIGINT or SIGTERM finish the current step, write a checkpoint with the
-//! replay buffer, flush every file and return; `--resume` continues from it exactly. A
-//! non-finite loss or action stops the run with an error saying where, keeping the last good
-//! checkpoint. The files are [`crate::run_folder`]'s.
+//! its own environment, and a checkpoint is committed (`latest`, and `best` when the evaluation
+//! is the best so far, as one unit; the replay transitions since the last checkpoint appended
+//! to the segment log; the logs synced and their lengths recorded). SIGINT or SIGTERM finish
+//! the current step, write a checkpoint, flush every file and return. `--resume` continues from
+//! the latest checkpoint exactly, whether the run was interrupted or killed (SIGKILL, a power
+//! cut, a full disk): the logs are cut back to the checkpoint and the run goes on as if it had
+//! never stopped. The run folder is locked for the whole run. A non-finite loss or action stops
+//! the run with an error saying where, keeping the last good checkpoint. The files are
+//! [`crate::run_folder`]'s.
 //!
 //! Touches [`crate::rl`] (learners, replay), [`crate::task`], [`crate::eval`] (hover success),
 //! [`crate::run_folder`], [`crate::signals`] and [`crate::seeding`].
@@ -29,6 +33,7 @@ use rand::RngExt;
 use crate::config::{Config, ReplayCheckpoint, Scenario};
 use crate::error::{Error, Result};
 use crate::eval::{self, EvalOptions};
+use crate::fsio::FolderLock;
 use crate::nn::{Real, TensorSet};
 use crate::pid::N_ADJUSTABLE;
 use crate::policy::{ActorPolicy, PidPolicy, Policy};
@@ -150,10 +155,13 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
     let mut learner = make_learner(config, &mut seeding::stream(t.seed, "init"))?;
     let Opened {
         run,
+        lock: _lock,
         mut logs,
         mut st,
         mut replay,
         episode,
+        recovered,
+        replay_restored,
     } = open(config, opts, learner.as_mut())?;
     let mapper = ActionMapper::for_task(&config.task, &config.airframe);
     let mut env = HoverTask::new(config);
@@ -166,25 +174,29 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
         }
     };
     // Warm-up counts from the start of the buffer we have (a resume without replay refills).
-    let learn_from = st.global_step.saturating_sub(replay.len() as u64) + t.learning_starts;
+    let learn_from = st.replay_start + t.learning_starts;
 
     // BOOKKEEPING: progress, the wall clock (continued on a resume), the current log window.
     let mut progress = Progress::new(t.steps, opts.quiet, t.progress_seconds, t.algo.name());
     if opts.resume.is_some() {
-        let replay_was = if st.replay_saved {
-            "restored"
+        for line in &recovered {
+            progress.println(&format!("{}: {line}", run.path().display()));
+        }
+        let replay_was = if replay_restored {
+            format!("replay restored, {} transitions", replay.len())
         } else {
-            "refilled from empty"
+            "replay refilled from empty: the checkpoint did not log it (train.checkpoint_replay)"
+                .into()
         };
         let at = st.global_step;
         progress.println(&format!(
-            "resuming {} at step {at} (replay {replay_was})",
+            "resuming {} at step {at} ({replay_was})",
             run.path().display()
         ));
     }
     let wall0 = Instant::now() - Duration::from_secs_f64(st.wall_seconds);
     let wall = || wall0.elapsed().as_secs_f64();
-    let mut win = Window::new();
+    let mut win = Window::restore(&st.window);
     let mut snap = Snapshot {
         step: st.global_step,
         episodes: st.episodes,
@@ -294,9 +306,9 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
             st.wall_seconds = now;
             let replay_too = t.checkpoint_replay == ReplayCheckpoint::Always
                 || (last && t.checkpoint_replay != ReplayCheckpoint::Never);
-            let capture = Capture::of(learner.as_ref(), &replay, &ep, &env);
-            save_checkpoint(&run, config, &mut st, &capture, Keep { replay_too, best })?;
-            logs.sync()?;
+            let capture = Capture::of(learner.as_ref(), &replay, &ep, &env, &win);
+            let keep = Keep { replay_too, best };
+            save_checkpoint(&run, config, &mut st, &capture, &mut logs, keep)?;
             summary(config, &st, final_eval, false, false).write(run.path())?;
             if t.stop_after_successes > 0 && st.consecutive_successes >= t.stop_after_successes {
                 stopped_early = true;
@@ -319,13 +331,13 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
         if signals::stop_requested() && !last {
             interrupted = true;
             st.wall_seconds = wall();
-            let capture = Capture::of(learner.as_ref(), &replay, &ep, &env);
+            let capture = Capture::of(learner.as_ref(), &replay, &ep, &env, &win);
             let replay_too = t.checkpoint_replay != ReplayCheckpoint::Never;
             let keep = Keep {
                 replay_too,
                 best: false,
             };
-            save_checkpoint(&run, config, &mut st, &capture, keep)?;
+            save_checkpoint(&run, config, &mut st, &capture, &mut logs, keep)?;
             break;
         }
     }
@@ -356,51 +368,72 @@ fn diverged(run: &RunFolder, what: &str, at: &str) -> Error {
 /// A run folder opened for training, with the loop's state.
 struct Opened {
     run: RunFolder,
+    /// The folder's lock, held until the run returns.
+    lock: FolderLock,
     logs: Logs,
     st: TrainState,
     replay: Replay<Real>,
     /// The episode in progress at the checkpoint (a resume), to be continued.
     episode: Option<checkpoint::Episode>,
+    /// What a crash had left and was put right (a resume).
+    recovered: Vec<String>,
+    /// The replay buffer was rebuilt from the segment log (a resume).
+    replay_restored: bool,
 }
 
 /// A new run folder, or the run of `opts.resume` restored from its latest checkpoint into
-/// `learner`; `config.toml` is written either way (a resume may have changed `train.steps`).
+/// `learner`; either way the folder is locked first, and `config.toml` written (a resume may
+/// have changed `train.steps`).
 fn open(config: &Config, opts: &TrainOptions, learner: &mut dyn Learner) -> Result<Opened> {
     let capacity = config.train.buffer_capacity;
     match &opts.resume {
         Some(dir) => {
-            let run = RunFolder::at(dir);
+            let (run, lock, recovered) = RunFolder::reopen(dir)?;
             let ckpt = run.latest();
             let mut st = checkpoint::load_state(&ckpt)?;
-            let (set, _) = checkpoint::load_model(&ckpt)?;
+            let (set, saved) = checkpoint::load_model(&ckpt)?;
+            let state_file = ckpt.join(checkpoint::STATE_FILE);
+            checkpoint::check_state(&st, &state_file, &set, &saved, config)?;
             learner.load_from(&set)?;
             learner.set_episode_state(&st.learner);
-            let replay = if st.replay_saved {
-                checkpoint::load_replay(&ckpt, capacity)?
-            } else {
-                Replay::new(capacity)
+            checkpoint::prune_segments(&run, &st)?;
+            let (replay, replay_restored) = match checkpoint::load_replay(&run, &st, capacity)? {
+                Some(r) => (r, true),
+                None => {
+                    // A new buffer from here: a new segment log.
+                    checkpoint::clear_segments(&run)?;
+                    st.replay_start = st.global_step;
+                    st.replay_logged = 0;
+                    (Replay::new(capacity), false)
+                }
             };
+            let logs = Logs::resume(&run, &st.logs)?;
             run.write_config(config)?;
-            let logs = Logs::resume(&run, st.global_step)?;
             let episode = st.episode.take();
             Ok(Opened {
                 run,
+                lock,
                 logs,
                 st,
                 replay,
                 episode,
+                recovered,
+                replay_restored,
             })
         }
         None => {
-            let run = RunFolder::create(opts.out.as_deref(), &opts.runs_root, config)?;
+            let (run, lock) = RunFolder::create(opts.out.as_deref(), &opts.runs_root, config)?;
             let st = TrainState::new(config, learner.episode_state());
             let logs = Logs::create(&run)?;
             Ok(Opened {
                 run,
+                lock,
                 logs,
                 st,
                 replay: Replay::new(capacity),
                 episode: None,
+                recovered: Vec::new(),
+                replay_restored: false,
             })
         }
     }
@@ -478,6 +511,8 @@ impl CurrentEpisode {
 /// What `learn.csv` and `timing.csv` report, accumulated over the steps since their last row.
 struct Window {
     start: Instant,
+    /// Steps since `start` (for the timing row; `steps` may include steps before a resume).
+    timed: u64,
     update_us: Vec<f32>,
     decision_us_sum: f64,
     decisions: u64,
@@ -493,6 +528,7 @@ impl Window {
     fn new() -> Self {
         Window {
             start: Instant::now(),
+            timed: 0,
             update_us: Vec::with_capacity(TIMING_EVERY as usize + 16),
             decision_us_sum: 0.0,
             decisions: 0,
@@ -501,6 +537,57 @@ impl Window {
             lambda_active: 0,
             mult_sum: [0.0; N_ADJUSTABLE],
             steps: 0,
+        }
+    }
+
+    /// The window a checkpoint saved (a resume), its clock started now.
+    fn restore(w: &checkpoint::LearnWindow) -> Self {
+        let [critic_loss, actor_loss, bc_loss, mean_q, mean_y, mean_q_pi] = w.last_update;
+        let mut mult_sum = [0.0; N_ADJUSTABLE];
+        for (d, &x) in mult_sum.iter_mut().zip(&w.mult_sum) {
+            *d = x;
+        }
+        Window {
+            decision_us_sum: w.decision_us_sum,
+            decisions: w.decisions,
+            stats: LearnStats {
+                update: crate::rl::ac::UpdateStats {
+                    mean_y,
+                    mean_q,
+                    critic_loss,
+                    mean_q_pi,
+                    actor_loss,
+                    bc_loss,
+                },
+                watcher_q: w.watcher_q,
+            },
+            lambda_sum: w.lambda_sum,
+            lambda_active: w.lambda_active,
+            mult_sum,
+            steps: w.steps,
+            ..Window::new()
+        }
+    }
+
+    /// As a checkpoint keeps it.
+    fn saved(&self) -> checkpoint::LearnWindow {
+        let u = &self.stats.update;
+        checkpoint::LearnWindow {
+            steps: self.steps,
+            lambda_sum: self.lambda_sum,
+            lambda_active: self.lambda_active,
+            mult_sum: self.mult_sum.to_vec(),
+            last_update: [
+                u.critic_loss,
+                u.actor_loss,
+                u.bc_loss,
+                u.mean_q,
+                u.mean_y,
+                u.mean_q_pi,
+            ],
+            watcher_q: self.stats.watcher_q,
+            decision_us_sum: self.decision_us_sum,
+            decisions: self.decisions,
         }
     }
 
@@ -520,6 +607,7 @@ impl Window {
             }
         }
         self.steps += 1;
+        self.timed += 1;
     }
 
     /// An update that took `us` microseconds reported `stats`.
@@ -555,11 +643,11 @@ impl Window {
         let (mean, p99) = mean_p99(&mut self.update_us);
         TimingRow {
             steps: step,
-            wall_seconds_per_10k: secs * TIMING_EVERY as f64 / self.steps.max(1) as f64,
+            wall_seconds_per_10k: secs * TIMING_EVERY as f64 / self.timed.max(1) as f64,
             update_mean_us: mean,
             update_p99_us: p99,
             decision_mean_us: Some(self.decision_us_sum / self.decisions.max(1) as f64),
-            steps_per_second: Some(self.steps as f64 / secs.max(1e-9)),
+            steps_per_second: Some(self.timed as f64 / secs.max(1e-9)),
         }
     }
 }
@@ -638,6 +726,7 @@ struct Capture<'a> {
     replay: &'a Replay<Real>,
     episode: &'a CurrentEpisode,
     env: &'a HoverTask,
+    window: &'a Window,
 }
 
 impl<'a> Capture<'a> {
@@ -646,12 +735,14 @@ impl<'a> Capture<'a> {
         replay: &'a Replay<Real>,
         episode: &'a CurrentEpisode,
         env: &'a HoverTask,
+        window: &'a Window,
     ) -> Self {
         Capture {
             learner,
             replay,
             episode,
             env,
+            window,
         }
     }
 }
@@ -659,38 +750,48 @@ impl<'a> Capture<'a> {
 /// Which checkpoints to write, and with what.
 #[derive(Clone, Copy, Debug)]
 struct Keep {
-    /// `latest` carries the replay buffer (an exact resume).
+    /// Append the replay transitions since the last checkpoint to the segment log.
     replay_too: bool,
-    /// Also write `best` (without replay).
+    /// Also write `best`.
     best: bool,
 }
 
-/// Write `checkpoints/latest` (and `checkpoints/best` if `keep.best`).
+/// Commit a checkpoint: the logs synced (their lengths go into the state), the replay
+/// segment, `checkpoints/latest` (and `checkpoints/best` if `keep.best`), as one unit.
 fn save_checkpoint(
     run: &RunFolder,
     config: &Config,
     st: &mut TrainState,
     now: &Capture<'_>,
+    logs: &mut Logs,
     keep: Keep,
 ) -> Result<()> {
+    logs.sync()?;
+    st.logs = logs.bytes();
+    st.window = now.window.saved();
     st.learner = now.learner.episode_state();
     st.episode = Some(now.episode.saved(now.env));
     let mut model = TensorSet::new();
     now.learner.save_to(&mut model)?;
-    let replay = if keep.replay_too {
-        let mut r = TensorSet::new();
-        now.replay.save_to(&mut r)?;
-        Some(r)
+    let segment = if keep.replay_too {
+        let seg = now.replay.segment(st.replay_logged)?;
+        st.replay_logged = now.replay.pushed();
+        Some(seg)
     } else {
         None
     };
-    st.replay_saved = keep.replay_too;
-    if keep.best {
-        checkpoint::save(&run.best(), config, st, model.clone(), None)?;
-    }
-    checkpoint::save(&run.latest(), config, st, model, replay)?;
+    let result = checkpoint::commit(
+        run,
+        checkpoint::Checkpoint {
+            config,
+            state: st,
+            model,
+            best: keep.best,
+            segment,
+        },
+    );
     st.episode = None;
-    Ok(())
+    result
 }
 
 /// `summary.json` for the state `st`.
