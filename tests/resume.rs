@@ -354,3 +354,56 @@ fn an_edited_state_json_is_refused_with_a_one_line_reason() {
     let out = output(&mut train_to(&dir, true, "300"));
     assert!(out.status.success(), "{}", common::text(&out));
 }
+
+/// A tmpfs of `size` mounted at a fresh folder, unmounted when dropped; `None` where this
+/// process may not mount (not root, or no mount permission in the container).
+struct Tmpfs(PathBuf);
+impl Tmpfs {
+    fn mount(at: PathBuf, size: &str) -> Option<Tmpfs> {
+        std::fs::create_dir_all(&at).ok()?;
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(&at)
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        ok.then_some(Tmpfs(at))
+    }
+    fn resize(&self, size: &str) {
+        let s = Command::new("mount")
+            .args(["-o", &format!("remount,size={size}")])
+            .arg(&self.0)
+            .status()
+            .unwrap();
+        assert!(s.success());
+    }
+}
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_full_tmpfs_leaves_no_leftovers_and_the_run_resumes_once_there_is_room() {
+    let root = tempfile::tempdir().unwrap();
+    // Room for one committed checkpoint pair (two ~360 KB models) and its staged copies, not
+    // for the staged pair of the next commit beside the committed one.
+    let Some(fs) = Tmpfs::mount(root.path().join("mnt"), "1200k") else {
+        eprintln!("cannot mount a tmpfs here: the injected-failure test covers a full disk");
+        return;
+    };
+    let (want, _) = straight(root.path());
+    let dir = fs.0.join("run");
+    let out = output(&mut train_cmd(&dir, false));
+    let text = common::text(&out);
+    assert!(!out.status.success(), "the disk never filled: {text}");
+    assert!(text.contains("No space left on device"), "{text}");
+    assert_eq!(text.trim().lines().count(), 1, "one line: {text}");
+    assert!(leftovers(&dir).is_empty(), "{:?}", leftovers(&dir));
+    assert!(dir.join("checkpoints/latest/state.json").is_file());
+    // The user makes room; the run resumes into the uninterrupted run.
+    fs.resize("64m");
+    resume_to_end(&dir, "after the disk filled");
+    assert_same_run(&want, &dir, "after a full tmpfs");
+}
