@@ -160,9 +160,11 @@ impl RunFolder {
         self.dir.join("report")
     }
 
-    /// Is there a checkpoint to resume from?
+    /// Is there a checkpoint to resume from (or a committed one a crash left half in place,
+    /// which [`RunFolder::reopen`] finishes)?
     pub fn resumable(&self) -> bool {
         self.latest().join(checkpoint::STATE_FILE).is_file()
+            || self.checkpoints().join(checkpoint::COMMIT_FILE).is_file()
     }
 
     /// Write `config.toml` (atomically).
