@@ -25,8 +25,6 @@
 //! forward or drops an unmarked one, and removes every leftover: staged folders, the old
 //! folders a rename moved aside, temporaries, segments the committed state does not know. So
 //! `best` and `latest` never disagree, and nothing a crash leaves keeps a disk full.
-//!
-//! Touches [`crate::nn::TensorSet`], [`crate::fsio`], [`crate::rl`] and [`crate::config`].
 
 use std::path::{Path, PathBuf};
 

@@ -19,9 +19,6 @@
 //! never stopped. The run folder is locked for the whole run. A non-finite loss or action stops
 //! the run with an error saying where, keeping the last good checkpoint. The files are
 //! [`crate::run_folder`]'s.
-//!
-//! Touches [`crate::rl`] (learners, replay), [`crate::task`], [`crate::eval`] (hover success),
-//! [`crate::run_folder`], [`crate::signals`] and [`crate::seeding`].
 
 pub mod progress;
 
