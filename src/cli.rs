@@ -32,7 +32,8 @@ pub struct Cli {
 pub enum Command {
     /// Train a hover policy (WAC, DDPG or QAC) and print its hover report.
     Train(TrainArgs),
-    /// Run the quadrotor simulator: replay motor voltages or fly the nominal PID, CSV out.
+    /// Run the quadrotor simulator: replay motor voltages or fly the nominal PID, CSV out
+    /// (state and applied motor commands per step).
     Sim(SimArgs),
     /// Fly models on the same seeded hover episodes; a side-by-side table, and with --out a
     /// report (report.md, report.json, SVG figures, an MCAP log for Foxglove).
@@ -112,8 +113,16 @@ impl ConfigArgs {
                 Some(text) if !path.exists() => {
                     b.overlay_str(text, &format!("preset {}", path.display()))?;
                 }
-                _ => {
+                _ if path.exists() => {
                     b.overlay_file(path)?;
+                }
+                _ => {
+                    let known: Vec<&str> = crate::config::PRESETS.iter().map(|(n, _)| *n).collect();
+                    return Err(crate::Error::Config(format!(
+                        "--config {}: no such file and no built-in preset of that name (built-in: {})",
+                        path.display(),
+                        known.join(", ")
+                    )));
                 }
             }
         }
@@ -184,6 +193,14 @@ fn positive(s: &str) -> std::result::Result<f64, String> {
     }
 }
 
+/// A number that must be finite and at least 0 (a command-line value).
+fn nonneg(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        _ => Err(format!("`{s}` is not a finite number at least 0")),
+    }
+}
+
 /// Arguments of `wac train`.
 #[derive(Debug, Args)]
 pub struct TrainArgs {
@@ -191,10 +208,10 @@ pub struct TrainArgs {
     #[arg(long, value_enum)]
     pub algo: Option<Algo>,
     /// Master seed (default: train.seed).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub seed: Option<u64>,
     /// Total environment steps (default: train.steps). With --resume, may extend the run.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub steps: Option<u64>,
     /// The run folder (default: runs/<algo>-s<seed>-<time>/).
     #[arg(long, value_name = "DIR", conflicts_with = "resume")]
@@ -240,10 +257,11 @@ pub struct SimArgs {
     #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub init_rates: Option<V3>,
     /// Seed of the random start kick (used unless an initial state is given).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub seed: u64,
-    /// Most control steps to run (default: the whole episode, or every row of --actions).
-    #[arg(long)]
+    /// Most control steps to run (default: the whole episode, or every row of --actions). A
+    /// run ends at the episode limit (task.episode_steps) or a crash, and says so.
+    #[arg(long, allow_negative_numbers = true)]
     pub steps: Option<usize>,
     /// Write the CSV here instead of standard output (`-`: standard output; a FIFO or device
     /// is written in place, a regular file replaced atomically).
@@ -263,13 +281,13 @@ pub struct EvalArgs {
     #[arg(long)]
     pub pid: bool,
     /// Episodes per model (default: eval.episodes).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub episodes: Option<usize>,
     /// Control steps per episode (default: eval.steps).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub steps: Option<usize>,
     /// Master seed of the evaluation episodes (default: eval.seed).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub seed: Option<u64>,
     /// Disturbance: nominal, gust, impulse, payload, weak-motor or sensor-noise
     /// (default: eval.scenario; parameters in [eval.*]).
@@ -307,7 +325,7 @@ pub struct ExperimentArgs {
     #[arg(value_name = "FILE.toml")]
     pub file: Option<PathBuf>,
     /// Runs at a time (default: experiment.jobs; 0: every core).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub jobs: Option<usize>,
     /// The experiment folder (default: experiment.out, else `experiments/<name>-<time>/`).
     #[arg(long, value_name = "DIR")]
@@ -428,10 +446,10 @@ pub struct SitlArgs {
     #[arg(long, value_name = "IP:PORT")]
     pub fly: Option<String>,
     /// Hover report window after ENGAGE, s; the run ends after it (sitl.report_duration_s).
-    #[arg(long, value_name = "S", value_parser = positive)]
+    #[arg(long, value_name = "S", value_parser = positive, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Simulated seconds per wall second (1: real time).
-    #[arg(long, default_value_t = 1.0, value_parser = positive)]
+    #[arg(long, default_value_t = 1.0, value_parser = positive, allow_negative_numbers = true)]
     pub pace: f64,
     /// The ground-truth log (default: sitl.mcap, in --out if given; `-`: standard output, and
     /// the report goes to standard error; a FIFO or device is written in place).
@@ -495,7 +513,12 @@ pub struct CmdArgs {
     )]
     pub to: std::net::SocketAddr,
     /// How long to wait for STATUS, ms.
-    #[arg(long, default_value_t = 500, global = true)]
+    #[arg(
+        long,
+        default_value_t = 500,
+        global = true,
+        allow_negative_numbers = true
+    )]
     pub wait_ms: u64,
 }
 
@@ -505,17 +528,27 @@ pub struct DemoArgs {
     #[command(flatten)]
     pub what: PolicyArgs,
     /// Hover report window after ENGAGE, s (sitl.report_duration_s: 20).
-    #[arg(long, value_name = "S", value_parser = positive)]
+    #[arg(long, value_name = "S", value_parser = positive, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Simulated seconds per wall second (1: real time).
-    #[arg(long, default_value_t = 1.0, value_parser = positive)]
+    #[arg(long, default_value_t = 1.0, value_parser = positive, allow_negative_numbers = true)]
     pub pace: f64,
     /// Wall time before the ENGAGE, s.
-    #[arg(long, value_name = "S", default_value_t = 1.0)]
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 1.0,
+        value_parser = nonneg,
+        allow_negative_numbers = true
+    )]
     pub engage_after: f64,
     /// Write fly.mcap, sitl.mcap, report.md, report.json and figures/ here.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Fly without the push that comes a few seconds after ENGAGE (the [sitl] gust,
+    /// sitl.gust_force_n for sitl.gust_s; placed by sitl.gust_at_s when that is set).
+    #[arg(long)]
+    pub no_push: bool,
     #[command(flatten)]
     pub link: LinkArgs,
     #[command(flatten)]
@@ -526,13 +559,13 @@ pub struct DemoArgs {
 #[derive(Debug, Args)]
 pub struct TuneArgs {
     /// Episodes of the objective (kicks from seeds SEED, SEED + 1, ...).
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, allow_negative_numbers = true)]
     pub episodes: u64,
     /// Seed of the first episode's kick (stream "tune-kick").
-    #[arg(long, default_value_t = 1_000_000)]
+    #[arg(long, default_value_t = 1_000_000, allow_negative_numbers = true)]
     pub seed: u64,
     /// Rounds of the coordinate search (0: only the transferred gains).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, allow_negative_numbers = true)]
     pub rounds: usize,
     #[command(flatten)]
     pub cfg: ConfigArgs,
@@ -774,7 +807,7 @@ fn cmd_cmd(a: CmdArgs) -> Result<ExitCode> {
 }
 
 fn cmd_demo(a: DemoArgs) -> Result<ExitCode> {
-    let config = a.cfg.build_with(&a.link.flags())?;
+    let mut config = a.cfg.build_with(&a.link.flags())?;
     if let Some(dir) = &a.out {
         crate::fsio::ensure_dir(dir)?;
     }
@@ -786,9 +819,19 @@ fn cmd_demo(a: DemoArgs) -> Result<ExitCode> {
         fly_log: a.out.as_ref().map(|d| d.join("fly.mcap")),
         sitl_log: a.out.as_ref().map(|d| d.join("sitl.mcap")),
     };
+    let push = match crate::fly::demo::default_push_at(&config, &opts) {
+        Some(at) if !a.no_push => {
+            config.sitl.gust_at_s = at;
+            format!(
+                ", a push of {:?} N (NED) for {} s at {at} s (--no-push: none)",
+                config.sitl.gust_force_n, config.sitl.gust_s
+            )
+        }
+        _ => String::new(),
+    };
     let what = a.what.clone();
     eprintln!(
-        "wac demo: wac fly + wac sitl on loopback, ENGAGE after {} s, {} s report window",
+        "wac demo: wac fly + wac sitl on loopback, ENGAGE after {} s, {} s report window{push}",
         a.engage_after,
         a.duration.unwrap_or(config.sitl.report_duration_s)
     );
@@ -879,6 +922,14 @@ fn cmd_eval(a: EvalArgs) -> Result<ExitCode> {
     }
     for path in &a.models {
         let (policy, trained) = crate::run_folder::checkpoint::load_policy_and_config(path)?;
+        let ignored = eval::ignored_keys(&config, &trained);
+        if !ignored.is_empty() {
+            eprintln!(
+                "wac eval: {}: {} ignored: the policy flies with its own network and action map (from its weights file)",
+                path.display(),
+                ignored.join(", ")
+            );
+        }
         if trained.airframe == config.airframe {
             models.push(policy);
         } else if a.foreign_airframe {
@@ -1050,8 +1101,11 @@ fn cmd_sim(a: SimArgs) -> Result<ExitCode> {
         Some(path) => crate::fsio::Output::create_arg(path)?,
         None => crate::fsio::Output::stdout(),
     };
-    simtool::run(&config, &run, &mut out)?;
+    let outcome = simtool::run(&config, &run, &mut out)?;
     out.commit()?;
+    for note in outcome.notes() {
+        eprintln!("wac sim: {note}");
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -1186,6 +1240,38 @@ mod tests {
             unreachable!()
         };
         assert_eq!((d.pace, d.duration), (4.0, Some(2.5)));
+    }
+
+    #[test]
+    fn a_negative_number_is_a_value_error_not_an_unknown_argument() {
+        for args in [
+            &["demo", "--duration", "-1"][..],
+            &["sitl", "--duration", "-1"],
+            &["sitl", "--pace", "-2.5"],
+            &["demo", "--engage-after", "-1"],
+            &["train", "--steps", "-1"],
+            &["eval", "--episodes", "-3"],
+            &["sim", "--controller", "pid", "--steps", "-5"],
+        ] {
+            let mut all = vec!["wac"];
+            all.extend_from_slice(args);
+            let e = Cli::try_parse_from(all).unwrap_err().to_string();
+            assert!(!e.contains("unexpected argument"), "{args:?}: {e}");
+            assert!(e.contains(args[args.len() - 2]), "{args:?}: {e}");
+            assert!(e.contains("invalid value"), "{args:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn an_unknown_preset_lists_the_presets() {
+        let Command::Train(a) = parse(&["train", "--config", "papr"]) else {
+            unreachable!()
+        };
+        let e = error(a.config());
+        assert!(
+            e.contains("--config papr: no such file and no built-in preset of that name (built-in: wac, ddpg, qac, paper)"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -27,6 +27,18 @@ pub enum Error {
     Other(String),
 }
 
+/// The most characters of a value an error message quotes.
+pub const QUOTE_CHARS: usize = 60;
+
+/// A value from user data as an error message quotes it: whole when short, else its first
+/// [`QUOTE_CHARS`] characters and its length (a 5 MB CSV cell is not echoed whole).
+pub fn quoted(raw: &str) -> String {
+    match raw.char_indices().nth(QUOTE_CHARS) {
+        None => raw.to_string(),
+        Some((cut, _)) => format!("{}... ({} bytes)", &raw[..cut], raw.len()),
+    }
+}
+
 /// The crate-wide result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
@@ -68,5 +80,20 @@ impl std::error::Error for Error {
             Error::Io { source, .. } => Some(source),
             _ => None,
         }
+    }
+}
+
+#[cfg(test)]
+mod quote_tests {
+    use super::*;
+
+    #[test]
+    fn quoted_values_are_truncated_on_a_char_boundary() {
+        assert_eq!(quoted("oops"), "oops");
+        let long = "é".repeat(100);
+        let q = quoted(&long);
+        assert!(q.starts_with(&"é".repeat(QUOTE_CHARS)), "{q}");
+        assert!(q.ends_with("... (200 bytes)"), "{q}");
+        assert_eq!(quoted(&"a".repeat(QUOTE_CHARS)), "a".repeat(QUOTE_CHARS));
     }
 }

@@ -27,7 +27,7 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use crate::fsio::write_atomic;
 use crate::plot::{self, Figure, LineChart, Panel, RefLine, Series};
-use crate::run_folder::summary::SummaryName;
+use crate::run_folder::summary::{Summary, SummaryName};
 use crate::run_folder::{EpisodeRow, EvalRow, RunFolder, TimingRow};
 
 /// A loaded run folder.
@@ -43,11 +43,20 @@ pub struct Run {
     pub evals: Vec<EvalRow>,
     /// Timing (empty if `timing.csv` is missing).
     pub timing: Vec<TimingRow>,
+    /// `summary.json`, when it is there and readable: the step count and wall time `wac
+    /// train` printed, and the first success it recorded.
+    pub summary: Option<Summary>,
 }
 
 /// Load a run folder. `episodes.csv` and `evals.csv` are required, `timing.csv` and
 /// `summary.json` optional.
 pub fn load_run(dir: &Path) -> Result<Run> {
+    if dir.is_file() {
+        return Err(Error::Input(format!(
+            "{}: a file, neither a run folder nor a flight log (no MCAP magic at its start)",
+            dir.display()
+        )));
+    }
     if !dir.is_dir() {
         return Err(Error::Input(format!("{}: not a run folder", dir.display())));
     }
@@ -66,12 +75,15 @@ pub fn load_run(dir: &Path) -> Result<Run> {
         }) => a,
         _ => folder.name(),
     };
+    // A summary of another version (or none) leaves the numbers to the CSV files.
+    let summary = Summary::read(dir).ok();
     Ok(Run {
         dir: dir.to_path_buf(),
         label,
         episodes,
         evals,
         timing,
+        summary,
     })
 }
 
@@ -110,7 +122,8 @@ pub struct RunSummary {
     pub successful_evaluations: usize,
     /// Steps at the first evaluation meeting hover success.
     pub first_success_step: Option<u64>,
-    /// Wall time at that step (interpolated between episode ends), s.
+    /// Wall time at that step, s: as recorded at the evaluation (`evals.csv`,
+    /// `summary.json`), else interpolated between episode ends.
     pub first_success_seconds: Option<f64>,
     /// Episodes completed by that step.
     pub first_success_episodes: Option<usize>,
@@ -139,16 +152,31 @@ pub fn summarize(run: &Run, success_fraction: f64) -> RunSummary {
     let ok = |e: &&EvalRow| e.crashes == 0 && e.time_in_band >= success_fraction;
     let first = run.evals.iter().find(ok);
     let step = first.map(|e| e.global_step);
+    // The steps and wall time `wac train` reported (summary.json); the last finished
+    // episode's are short of them by the episode in progress at the end.
+    let last_episode = run.episodes.last();
+    let (steps, wall_seconds) = match &run.summary {
+        Some(s) => (s.steps, s.wall_seconds),
+        None => (
+            last_episode.map_or(0, |e| e.global_step),
+            last_episode.map_or(0.0, |e| e.wall_seconds),
+        ),
+    };
+    let recorded_wall = first.and_then(|e| e.wall_seconds).or_else(|| {
+        let f = run.summary.as_ref()?.first_success?;
+        (Some(f.step) == step).then_some(f.wall_seconds)
+    });
     RunSummary {
         label: run.label.clone(),
         episodes: run.episodes.len(),
-        steps: run.episodes.last().map_or(0, |e| e.global_step),
-        wall_seconds: run.episodes.last().map_or(0.0, |e| e.wall_seconds),
+        steps,
+        wall_seconds,
         crashes: run.episodes.iter().filter(|e| e.terminated).count(),
         evaluations: run.evals.len(),
         successful_evaluations: run.evals.iter().filter(ok).count(),
         first_success_step: step,
-        first_success_seconds: step.and_then(|s| wall_time_at(&run.episodes, s)),
+        first_success_seconds: recorded_wall
+            .or_else(|| step.and_then(|s| wall_time_at(&run.episodes, s))),
         first_success_episodes: step
             .map(|s| run.episodes.iter().filter(|e| e.global_step <= s).count()),
         final_evaluation: run.evals.last().copied(),
@@ -545,6 +573,72 @@ mod tests {
         450,900,20,0,0.97,0.5,x\n\
         600,950,5,0,0.90,0.4,x\n\
         1000,990,5,0,0.99,0.3,x\n";
+
+    #[test]
+    fn report_takes_the_step_count_and_first_success_time_from_summary_json() {
+        use crate::run_folder::checkpoint::FirstSuccess;
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = dir.path().join("r");
+        // The success comes at step 1050, after the last finished episode (step 1000), as
+        // at the end of a run whose last episode is still in progress.
+        write_run(
+            &run_dir,
+            "global_step,return_mean,return_std,crashes,time_in_band,horizontal_drift\n\
+             300,100,10,2,0.5,1.0\n1050,990,5,0,0.99,0.3\n",
+        );
+        let summary = Summary {
+            format: crate::run_folder::summary::FORMAT.into(),
+            version: crate::run_folder::summary::VERSION,
+            algo: "wac".into(),
+            seed: 3,
+            steps: 1100,
+            steps_planned: 1100,
+            episodes: 10,
+            crashes: 4,
+            updates: 900,
+            wall_seconds: 22.5,
+            steps_per_second: 0.0,
+            update_mean_us: 1.0,
+            decision_mean_us: 1.0,
+            first_success: Some(FirstSuccess {
+                step: 1050,
+                wall_seconds: 21.25,
+                episodes: 10,
+            }),
+            evaluations: 2,
+            successful_evaluations: 1,
+            best: None,
+            final_eval: None,
+            interrupted: false,
+            stopped_early: false,
+        };
+        summary.write(&run_dir).unwrap();
+        let s = summarize(&load_run(&run_dir).unwrap(), 0.95);
+        assert_eq!((s.steps, s.wall_seconds), (1100, 22.5));
+        assert_eq!(s.first_success_step, Some(1050));
+        assert_eq!(s.first_success_seconds, Some(21.25));
+        // An evaluation's own wall time (evals.csv) is used first.
+        std::fs::write(
+            run_dir.join("evals.csv"),
+            "global_step,return_mean,return_std,crashes,time_in_band,horizontal_drift,final_drift,mean_length,hover_success,wall_seconds\n\
+             1050,990,5,0,0.99,0.3,0.1,1000,1,21.0\n",
+        )
+        .unwrap();
+        let s = summarize(&load_run(&run_dir).unwrap(), 0.95);
+        assert_eq!(s.first_success_seconds, Some(21.0));
+    }
+
+    #[test]
+    fn random_bytes_are_neither_a_run_folder_nor_a_flight_log() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("x.bin");
+        std::fs::write(&f, [7u8; 100]).unwrap();
+        let e = load_run(&f).unwrap_err().to_string();
+        assert!(
+            e.contains("a file, neither a run folder nor a flight log"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn summary_of_a_run() {

@@ -65,3 +65,27 @@ fn report_summarises_a_run_folder() {
         "{err}"
     );
 }
+
+#[test]
+fn a_huge_csv_cell_is_not_echoed_whole_in_the_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("r");
+    std::fs::create_dir_all(&run).unwrap();
+    let cell = "x".repeat(5_000_000);
+    std::fs::write(
+        run.join("episodes.csv"),
+        format!(
+            "episode,global_step,return,length,terminated,truncated,mean_lambda,wall_seconds\n\
+             0,{cell},-300,120,1,0,0,0.5\n"
+        ),
+    )
+    .unwrap();
+    let o = wac(&["report", run.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(stderr.len() < 1000, "{} bytes of error", stderr.len());
+    assert!(
+        stderr.contains("episodes.csv:2") && stderr.contains("(5000000 bytes)"),
+        "{stderr}"
+    );
+}

@@ -40,9 +40,19 @@ fn pid_flight_writes_the_documented_csv() {
     assert_eq!(header[19], "z");
     assert_eq!(
         &header[20..],
-        ["pos_x", "pos_y", "pos_z", "vel_x", "vel_y", "vel_z"]
+        [
+            "pos_x", "pos_y", "pos_z", "vel_x", "vel_y", "vel_z", "cmd0", "cmd1", "cmd2", "cmd3"
+        ]
     );
+    // Row 0 is the reset: no command yet (NaN in the cmd columns).
     let row0: Vec<f64> = lines[1].split(',').map(|x| x.parse().unwrap()).collect();
+    assert!(row0[26..].iter().all(|u| u.is_nan()), "{}", lines[1]);
+    // The PID's commands are in the rows after it, within the airframe's range.
+    let row1: Vec<f64> = lines[2].split(',').map(|x| x.parse().unwrap()).collect();
+    assert!(
+        row1[26..].iter().all(|u| (0.1..=15.0).contains(u)),
+        "{row1:?}"
+    );
     assert_eq!(row0[0], 0.0);
     assert_eq!(row0[1], 0.0);
     assert_eq!(row0[19], 5.0, "height channel starts at 5 m");
@@ -162,4 +172,54 @@ fn malformed_input_gets_a_one_line_error() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing.csv"));
+}
+
+#[test]
+fn sim_says_on_stderr_when_it_stops_early_or_clips() {
+    let out = wac()
+        .args(["sim", "--controller", "pid", "--steps", "5000"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 1002);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("wac sim: stopped at the episode limit, step 1000 of the 5000 asked for"),
+        "{err}"
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("neg.csv");
+    std::fs::write(&csv, "m0,m1,m2,m3\n-5,7,7,7\n7,7,7,7\n").unwrap();
+    let out = wac()
+        .arg("sim")
+        .arg("--actions")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("1 of 2 steps had motor commands outside [0.1, 15] V; they were clipped"),
+        "{err}"
+    );
+    for (name, body) in [
+        ("empty.csv", ""),
+        ("header.csv", "m0,m1,m2,m3\n"),
+        ("semi.csv", "5;5;5;5\n"),
+    ] {
+        let csv = dir.path().join(name);
+        std::fs::write(&csv, body).unwrap();
+        let out = wac()
+            .arg("sim")
+            .arg("--actions")
+            .arg(&csv)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{name}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.lines().count(), 1, "{name}: {err}");
+        assert!(err.contains(name), "{err}");
+        assert!(out.stdout.is_empty(), "{name}: no CSV for a refused file");
+    }
 }

@@ -356,21 +356,31 @@ impl SitlConfig {
         );
         v.positive("sitl.report_duration_s", self.report_duration_s);
         for (key, p) in [
-            ("sitl.drop_rate", self.drop_rate),
             ("sitl.duplicate_rate", self.duplicate_rate),
             ("sitl.reorder_rate", self.reorder_rate),
             ("sitl.corrupt_rate", self.corrupt_rate),
         ] {
             v.range(key, p, 0.0, 1.0);
         }
+        // One check, one message (a value above 1 used to be reported twice).
         v.check(
             "sitl.drop_rate",
             self.drop_rate,
-            self.drop_rate < 1.0,
-            "must be below 1 (1 drops every datagram)",
+            (0.0..1.0).contains(&self.drop_rate),
+            "must be in [0, 1) (1 drops every datagram)",
         );
-        v.nonneg("sitl.delay_ms", self.delay_ms);
-        v.nonneg("sitl.jitter_ms", self.jitter_ms);
+        // Bounded like the other durations: a huge delay used to overflow into no delay.
+        for (key, ms) in [
+            ("sitl.delay_ms", self.delay_ms),
+            ("sitl.jitter_ms", self.jitter_ms),
+        ] {
+            v.check(
+                key,
+                ms,
+                ms.is_finite() && (0.0..=MAX_MS as f64).contains(&ms),
+                format!("must be in [0, {MAX_MS}] ms"),
+            );
+        }
         for (key, t) in [
             ("sitl.frozen_pose_at_s", self.frozen_pose_at_s),
             ("sitl.nan_pose_at_s", self.nan_pose_at_s),
@@ -520,7 +530,7 @@ mod tests {
         );
         fails(
             "[sitl]\ndrop_rate = 1.5\n",
-            "f.toml: sitl.drop_rate = 1.5: must be in [0, 1]",
+            "f.toml: sitl.drop_rate = 1.5: must be in [0, 1) (1 drops every datagram)",
         );
         fails(
             "[sitl]\nweak_motor = 5\n",
@@ -532,12 +542,36 @@ mod tests {
         );
         fails(
             "[sitl]\njitter_ms = -1.0\n",
-            "sitl.jitter_ms = -1: must be finite and >= 0",
+            "sitl.jitter_ms = -1: must be in [0, 3600000] ms",
         );
         fails(
             "[sitl]\nfly = \"127.0.0.1:14601\"\n",
             "sitl.fly = \"127.0.0.1:14601\": must differ from sitl.bind",
         );
         fails("[fly]\nbogus = 1\n", "unknown key `fly.bogus`");
+    }
+
+    #[test]
+    fn drop_rate_is_reported_once_and_link_delays_are_bounded() {
+        let error = |set: &str| {
+            let mut b = ConfigBuilder::new();
+            b.set(set).unwrap();
+            b.build().unwrap_err().to_string()
+        };
+        let e = error("sitl.drop_rate=2");
+        assert_eq!(e.matches("must be").count(), 1, "{e}");
+        assert!(e.contains("must be in [0, 1)"), "{e}");
+        for key in ["sitl.delay_ms", "sitl.jitter_ms"] {
+            for v in ["1e20", "-1", "inf"] {
+                let e = error(&format!("{key}={v}"));
+                assert!(
+                    e.contains(key) && e.contains("must be in [0, 3600000] ms"),
+                    "{e}"
+                );
+            }
+        }
+        let mut b = ConfigBuilder::new();
+        b.set("sitl.delay_ms=1e6").unwrap();
+        assert_eq!(b.build().unwrap().sitl.delay_ms, 1e6);
     }
 }

@@ -4,6 +4,10 @@ use serde::{Deserialize, Serialize};
 
 use super::Validator;
 
+/// The most hidden layers a network may have (the paper's have 2; every layer costs time in
+/// every step of training and flight).
+pub const MAX_HIDDEN_LAYERS: usize = 16;
+
 /// Hidden-layer activation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -41,8 +45,9 @@ impl NetworkConfig {
             v.check(
                 key,
                 format!("{widths:?}"),
-                !widths.is_empty() && widths.iter().all(|w| (1..=4096).contains(w)),
-                "must list at least one width, each in 1..=4096",
+                (1..=MAX_HIDDEN_LAYERS).contains(&widths.len())
+                    && widths.iter().all(|w| (1..=4096).contains(w)),
+                format!("must list 1 to {MAX_HIDDEN_LAYERS} widths, each in 1..=4096"),
             );
         }
         for (key, w) in [

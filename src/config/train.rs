@@ -139,8 +139,8 @@ impl TrainConfig {
             self.tau > 0.0 && self.tau <= 1.0,
             "must be in (0, 1]",
         );
-        v.positive("train.actor_lr", self.actor_lr);
-        v.positive("train.critic_lr", self.critic_lr);
+        v.learning_rate("train.actor_lr", self.actor_lr);
+        v.learning_rate("train.critic_lr", self.critic_lr);
         v.positive("train.reward_scale", self.reward_scale);
         v.check(
             "train.update_every",

@@ -11,6 +11,9 @@ use crate::error::{Error, Result};
 pub(super) const NAME_RULE: &str =
     "must be letters, digits, `-`, `_` or `.`, at most 64, not starting with `.`";
 
+/// The largest learning rate the validator accepts.
+pub const MAX_LEARNING_RATE: f64 = 1.0;
+
 /// A name that is safe as a folder name: `[A-Za-z0-9_.-]{1,64}`, not starting with `.`.
 pub fn is_name(s: &str) -> bool {
     (1..=64).contains(&s.len())
@@ -78,6 +81,16 @@ impl<'a> Validator<'a> {
     pub fn nonneg(&mut self, key: &str, x: f64) {
         self.check(key, x, x.is_finite() && x >= 0.0, "must be finite and >= 0");
     }
+    /// Require a learning rate: finite, > 0 and at most [`MAX_LEARNING_RATE`] (a larger step
+    /// diverges on the first updates; the paper's rates are 1e-4 to 1e-3).
+    pub fn learning_rate(&mut self, key: &str, x: f64) {
+        self.check(
+            key,
+            x,
+            x.is_finite() && x > 0.0 && x <= MAX_LEARNING_RATE,
+            format!("must be a learning rate in (0, {MAX_LEARNING_RATE}]"),
+        );
+    }
     /// Require a finite value.
     pub fn finite(&mut self, key: &str, x: f64) {
         self.check(key, x, x.is_finite(), "must be finite");
@@ -102,5 +115,53 @@ impl<'a> Validator<'a> {
         } else {
             Err(Error::Config(self.problems.join("; ")))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::config::ConfigBuilder;
+
+    fn error(sets: &[&str]) -> String {
+        let mut b = ConfigBuilder::new();
+        for s in sets {
+            b.set(s).unwrap();
+        }
+        b.build().unwrap_err().to_string()
+    }
+
+    #[test]
+    fn learning_rates_are_bounded() {
+        for key in ["train.actor_lr", "train.critic_lr", "wac.finetune_lr"] {
+            for v in ["1e308", "1.5", "0", "-1e-3"] {
+                let e = error(&[&format!("{key}={v}")]);
+                assert!(
+                    e.contains(&format!("{key} = "))
+                        && e.contains("must be a learning rate in (0, 1]"),
+                    "{key}={v}: {e}"
+                );
+            }
+        }
+        let mut b = ConfigBuilder::new();
+        b.set("train.actor_lr=1").unwrap();
+        assert!(b.build().is_ok());
+    }
+
+    #[test]
+    fn network_depth_is_bounded() {
+        let deep = format!("[{}]", vec!["8"; 2000].join(","));
+        for key in ["network.actor_hidden", "network.watcher_hidden"] {
+            let e = error(&[&format!("{key}={deep}")]);
+            assert!(e.contains("must list 1 to 16 widths"), "{e}");
+            // The error names the key and what is allowed, and stays one line.
+            assert!(!e.contains('\n'));
+        }
+        let mut b = ConfigBuilder::new();
+        b.set(&format!(
+            "network.actor_hidden=[{}]",
+            vec!["8"; 16].join(",")
+        ))
+        .unwrap();
+        assert!(b.build().is_ok());
     }
 }

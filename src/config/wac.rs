@@ -60,7 +60,7 @@ impl WacConfig {
             self.multiplier_range >= 0.0 && self.multiplier_range < 1.0,
             "must be in [0, 1) so every gain stays positive",
         );
-        v.positive("wac.finetune_lr", self.finetune_lr);
+        v.learning_rate("wac.finetune_lr", self.finetune_lr);
         v.nonneg("wac.bc_weight", self.bc_weight);
     }
 }

@@ -36,6 +36,10 @@ pub use output::{WrittenReport, write_report};
 pub use scenario::EpisodeScenario;
 pub use trajectory::{Sample, Trajectory};
 
+/// The most memory an evaluation keeps for its recorded trajectories (every step of every
+/// episode of every model is kept for the metrics, figures and log): 1 GiB.
+pub const MAX_KEPT_BYTES: u64 = 1 << 30;
+
 /// What to evaluate: the `[eval]` defaults, overridden from the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct EvalOptions {
@@ -60,11 +64,40 @@ impl EvalOptions {
         }
     }
 
+    /// Bytes the recorded trajectories of `models` models take: one [`Sample`] per step and
+    /// episode, plus the reset sample.
+    pub fn kept_bytes(&self, models: usize) -> u128 {
+        (self.steps as u128 + 1)
+            * self.episodes as u128
+            * models as u128
+            * std::mem::size_of::<Sample>() as u128
+    }
+
+    /// Refuse an evaluation of `models` models whose trajectories would exceed
+    /// [`MAX_KEPT_BYTES`] (a one-line error with the limit and the way around it).
+    pub fn check_memory(&self, models: usize) -> Result<()> {
+        let bytes = self.kept_bytes(models.max(1));
+        if bytes <= u128::from(MAX_KEPT_BYTES) {
+            return Ok(());
+        }
+        let per = std::mem::size_of::<Sample>() as u128;
+        let most = u128::from(MAX_KEPT_BYTES) / per / models.max(1) as u128;
+        Err(Error::Input(format!(
+            "--steps {} x --episodes {} x {} model(s): eval keeps every step it flies ({per} bytes each), {:.1} GiB, over its {} GiB limit; give fewer --steps or --episodes (steps x episodes at most {most} per model), or evaluate the models one at a time",
+            self.steps,
+            self.episodes,
+            models.max(1),
+            bytes as f64 / (1u64 << 30) as f64,
+            MAX_KEPT_BYTES >> 30,
+        )))
+    }
+
     /// Check these options against the configuration (they may come from the command line).
     pub fn check(&self, config: &Config) -> Result<()> {
         if self.episodes == 0 {
             return Err(Error::Input("--episodes must be at least 1".into()));
         }
+        self.check_memory(1)?;
         if self.steps <= config.eval.settle_steps {
             return Err(Error::Input(format!(
                 "--steps {} must exceed eval.settle_steps ({}): the metrics use the steps after it",
@@ -87,6 +120,63 @@ impl EvalOptions {
         }
         Ok(())
     }
+}
+
+/// The keys of this evaluation's configuration that cannot apply to a trained policy: its
+/// network shape and action map come from its weights file. Returns the keys the evaluation
+/// changed from the defaults and that differ from what the policy was `trained` with (so
+/// `wac eval --set network.activation=relu` says it had no effect).
+pub fn ignored_keys(config: &Config, trained: &Config) -> Vec<&'static str> {
+    let d = Config::embedded();
+    let (n, t, dn) = (&config.network, &trained.network, &d.network);
+    let mut keys = Vec::new();
+    let mut check = |key, set: bool, differs: bool| {
+        if set && differs {
+            keys.push(key);
+        }
+    };
+    check(
+        "network.actor_hidden",
+        n.actor_hidden != dn.actor_hidden,
+        n.actor_hidden != t.actor_hidden,
+    );
+    check(
+        "network.critic_state",
+        n.critic_state != dn.critic_state,
+        n.critic_state != t.critic_state,
+    );
+    check(
+        "network.critic_action",
+        n.critic_action != dn.critic_action,
+        n.critic_action != t.critic_action,
+    );
+    check(
+        "network.critic_joint",
+        n.critic_joint != dn.critic_joint,
+        n.critic_joint != t.critic_joint,
+    );
+    check(
+        "network.activation",
+        n.activation != dn.activation,
+        n.activation != t.activation,
+    );
+    check(
+        "network.watcher_hidden",
+        n.watcher_hidden != dn.watcher_hidden,
+        n.watcher_hidden != t.watcher_hidden,
+    );
+    let (k, tk, dk) = (&config.task, &trained.task, &d.task);
+    check(
+        "task.action_map",
+        k.action_map != dk.action_map,
+        k.action_map != tk.action_map,
+    );
+    check(
+        "task.action_span",
+        k.action_span != dk.action_span,
+        k.action_span != tk.action_span,
+    );
+    keys
 }
 
 /// The seed of evaluation episode `i` under master seed `seed`.
@@ -300,6 +390,7 @@ pub fn evaluate_models(
     if models.is_empty() {
         return Err(Error::Input("no model to evaluate".into()));
     }
+    opts.check_memory(models.len())?;
     let names: Vec<String> = models.iter().map(|m| m.name().to_string()).collect();
     let labels = unique_names(&names);
     let mut reports = Vec::with_capacity(models.len());

@@ -504,3 +504,60 @@ fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
     }
     out
 }
+
+#[test]
+fn eval_memory_is_capped_at_one_gib() {
+    let c = config(&[]);
+    // The issue's `wac eval --steps 100000000`: refused before anything is flown.
+    let huge = opts(&c, Scenario::Nominal, 10, 100_000_000);
+    let e = huge.check(&c).unwrap_err().to_string();
+    assert!(
+        e.contains("--steps 100000000 x --episodes 10")
+            && e.contains("over its 1 GiB limit")
+            && e.contains("fewer --steps or --episodes"),
+        "{e}"
+    );
+    assert!(!e.contains('\n'), "{e}");
+    // The most a model may keep passes; one more episode does not.
+    let per = std::mem::size_of::<Sample>() as u64;
+    let steps = (MAX_KEPT_BYTES / per) as usize - 1;
+    let at_limit = opts(&c, Scenario::Nominal, 1, steps);
+    assert!(at_limit.kept_bytes(1) <= u128::from(MAX_KEPT_BYTES));
+    assert!(at_limit.check(&c).is_ok());
+    assert!(opts(&c, Scenario::Nominal, 2, steps).check(&c).is_err());
+    // The limit holds for all models together: two models at half the limit each fail.
+    let half = opts(&c, Scenario::Nominal, 1, steps / 2 + 1);
+    assert!(half.check(&c).is_ok());
+    let mut models: Vec<Box<dyn Policy>> = vec![
+        Box::new(PidPolicy::nominal(&c)),
+        Box::new(PidPolicy::nominal(&c)),
+    ];
+    let e = evaluate_models(&c, &mut models, &half)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("x 2 model(s)"), "{e}");
+}
+
+#[test]
+fn eval_names_the_network_and_action_map_keys_it_ignores() {
+    let trained = config(&[]);
+    // Nothing set: nothing to say.
+    assert!(ignored_keys(&config(&[]), &trained).is_empty());
+    let c = config(&[
+        "network.activation=relu",
+        "network.actor_hidden=[8]",
+        "task.action_map=hover",
+        "task.band=0.3",
+    ]);
+    assert_eq!(
+        ignored_keys(&c, &trained),
+        [
+            "network.actor_hidden",
+            "network.activation",
+            "task.action_map"
+        ]
+    );
+    // A key set to what the policy was trained with is not ignored.
+    let relu = config(&["network.activation=relu"]);
+    assert!(ignored_keys(&relu, &relu).is_empty());
+}

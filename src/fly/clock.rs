@@ -73,6 +73,20 @@ pub struct LatencySummary {
     pub mean_us: f64,
 }
 
+impl LatencySummary {
+    /// "p50 X us, p99 Y us, max Z us", or "none recorded" when nothing was (no NaN printed).
+    pub fn text(&self) -> String {
+        if self.count == 0 {
+            "none recorded".to_string()
+        } else {
+            format!(
+                "p50 {} us, p99 {} us, max {} us",
+                self.p50_us, self.p99_us, self.max_us
+            )
+        }
+    }
+}
+
 /// Durations in 1 us bins up to [`LatencyHistogram::MAX_US`] (longer ones share the last
 /// bin, and the largest is kept exactly). Allocates once, at creation.
 #[derive(Clone, Debug)]
@@ -196,5 +210,14 @@ mod tests {
         assert_eq!(h.quantile(1.0), 1_000_000.0);
         h.clear();
         assert_eq!(h.summary().count, 0);
+    }
+
+    #[test]
+    fn a_latency_summary_with_no_cycles_prints_no_nan() {
+        let mut h = LatencyHistogram::new();
+        assert_eq!(h.summary().text(), "none recorded");
+        h.record(120);
+        let t = h.summary().text();
+        assert!(t.starts_with("p50 120 us") && !t.contains("NaN"), "{t}");
     }
 }

@@ -83,14 +83,13 @@ impl DemoResult {
             None => String::new(),
         };
         let mut t = format!(
-            "{}\n{}wac fly: {} cycles ({} engaged), pose arrival to MOTORS sent p50 {} us, \
-             p99 {} us; vehicle: {} steps, flight controller {}\n",
+            "{}\n{}wac fly: {} cycles ({} engaged), pose arrival to MOTORS sent {}; \
+             vehicle: {} steps, flight controller {}\n",
             cmd::describe(&engage, &self.engage),
             self.sitl.report.text(),
             self.fly.cycles,
             self.fly.engaged_cycles,
-            l.p50_us,
-            l.p99_us,
+            l.text(),
             self.sitl.steps,
             self.sitl.fc_mode.name()
         );
@@ -98,10 +97,9 @@ impl DemoResult {
         if let Some((_, io)) = &self.fly.px4 {
             let l = &io.odometry_to_motors;
             t += &format!(
-                "px4 link: odometry arrival to ActuatorMotors published p50 {} us, p99 {} us \
+                "px4 link: odometry arrival to ActuatorMotors published {} \
                  ({} samples), {} problem(s) reported\n",
-                l.p50_us,
-                l.p99_us,
+                l.text(),
                 l.count,
                 io.problems.len()
             );
@@ -128,6 +126,20 @@ pub fn loopback(config: &Config) -> Result<(Config, Link, Link)> {
     c.sitl.bind = c.fly.vehicle.clone();
     c.sitl.fly = c.fly.bind.clone();
     Ok((c, fly_link, sitl_link))
+}
+
+/// When the default push of `wac demo` comes, simulated seconds from the vehicle's start:
+/// a few seconds after the ENGAGE (about `engage_after_s * pace` on the vehicle's clock), so
+/// that the report shows the controller recover from it. `None` when the configuration
+/// already places a gust (`sitl.gust_at_s >= 0`) or the window is too short to show one.
+/// The push is the configured `[sitl]` gust (`gust_force_n` for `gust_s`).
+pub fn default_push_at(config: &Config, opts: &DemoOptions) -> Option<f64> {
+    let window_s = opts.window_s.unwrap_or(config.sitl.report_duration_s);
+    let after_engage = (0.2 * window_s).min(3.0);
+    if config.sitl.gust_at_s >= 0.0 || window_s < (2.0 * config.sitl.gust_s + 1.0).max(4.0) {
+        return None;
+    }
+    Some(opts.engage_after_s * opts.pace + after_engage)
 }
 
 /// Run the demo: `make_policy` builds what `wac fly` flies (on the flight loop's thread);

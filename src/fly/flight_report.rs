@@ -64,6 +64,8 @@ pub struct FlightRecord {
     pub dt: f64,
     /// The log ended before its end (a partial file).
     pub truncated: bool,
+    /// Messages that could not be read (damaged bytes) and were skipped.
+    pub damaged: usize,
     /// The end of an outside push (a gust), s on the flight's clock: recovery is timed from
     /// it.
     pub recovery_from: Option<f64>,
@@ -94,6 +96,8 @@ pub struct FlightReport {
     pub events: Vec<FlightEvent>,
     /// The log was cut short (a partial file).
     pub truncated: bool,
+    /// Messages of the log that could not be read and were skipped.
+    pub damaged: usize,
     /// Recovery from a gust that ended within the window (the evaluation's rule).
     pub recovery: Option<Recovery>,
     /// The samples of the window (figures; not in `report.json`).
@@ -145,11 +149,13 @@ impl FlightReport {
             samples,
             fault: None,
         };
-        let metrics = hover_metrics(
+        let mut metrics = hover_metrics(
             std::slice::from_ref(&trajectory),
             &rule,
             config.airframe.hover_voltage(),
         );
+        // Without an ENGAGE the flight controller flew, not the policy: no hover success.
+        metrics.hover_success &= flight.engaged_at.is_some();
         let recovery = flight
             .recovery_from
             .map(|t| ((t - start) / dt).round())
@@ -176,6 +182,7 @@ impl FlightReport {
             metrics,
             events,
             truncated: flight.truncated,
+            damaged: flight.damaged,
             recovery,
             trajectory,
         }
@@ -189,9 +196,43 @@ impl FlightReport {
             .collect()
     }
 
-    /// Hover success, and no alarm within the window.
+    /// Hover success (which needs an ENGAGE), and no alarm within the window.
     pub fn clean_hover(&self) -> bool {
-        self.metrics.hover_success && self.alarms().is_empty()
+        self.from_engage && self.metrics.hover_success && self.alarms().is_empty()
+    }
+
+    /// What the reader must know before trusting the numbers, one line each: no ENGAGE, a
+    /// log that is truncated or damaged, a flight shorter than the report window.
+    pub fn warnings(&self) -> Vec<String> {
+        let f = plot::fmt_value;
+        let mut w = Vec::new();
+        if !self.from_engage {
+            w.push(
+                "the policy never flew (no ENGAGE took effect): the numbers are the flight controller's, and there is no hover success"
+                    .to_string(),
+            );
+        }
+        if self.truncated {
+            w.push(
+                "the log is truncated (no MCAP footer, or unreadable from some point on): the report covers only what was read"
+                    .to_string(),
+            );
+        }
+        if self.damaged > 0 {
+            w.push(format!(
+                "{} message(s) of the log are damaged and were skipped",
+                self.damaged
+            ));
+        }
+        let crashed = self.metrics.crashes > 0;
+        if !crashed && self.duration_s + 0.5 * self.dt < self.planned_s {
+            w.push(format!(
+                "the flight covers {} s of the {} s report window",
+                f(self.duration_s),
+                f(self.planned_s)
+            ));
+        }
+        w
     }
 
     fn rows(&self) -> Vec<(String, String)> {
@@ -244,7 +285,13 @@ impl FlightReport {
                 format!(
                     "{:.1}% (hover success: {})",
                     100.0 * m.time_in_band,
-                    if m.hover_success { "yes" } else { "no" }
+                    if m.hover_success {
+                        "yes"
+                    } else if !self.from_engage {
+                        "no, never engaged"
+                    } else {
+                        "no"
+                    }
                 ),
             ),
             (
@@ -294,8 +341,14 @@ impl FlightReport {
             };
             rows.push(("gust".into(), v));
         }
-        if self.truncated {
-            rows.push(("log".into(), "truncated (a partial file)".into()));
+        match (self.truncated, self.damaged) {
+            (false, 0) => {}
+            (true, 0) => rows.push(("log".into(), "truncated (a partial file)".into())),
+            (false, n) => rows.push(("log".into(), format!("{n} damaged message(s) skipped"))),
+            (true, n) => rows.push((
+                "log".into(),
+                format!("truncated (a partial file), {n} damaged message(s) skipped"),
+            )),
         }
         rows
     }
@@ -313,6 +366,9 @@ impl FlightReport {
         let w = rows.iter().map(|(k, _)| k.len()).max().unwrap_or(0);
         for (k, v) in rows {
             let _ = writeln!(out, "  {k:<w$}  {v}");
+        }
+        for warning in self.warnings() {
+            let _ = writeln!(out, "  warning: {warning}");
         }
         out
     }
@@ -499,7 +555,10 @@ impl FlightReport {
 // Reading a log
 // =============================================================================================
 
-/// Whether `path` looks like an MCAP file (by its magic bytes, else its extension).
+/// The magic that opens and closes an MCAP file.
+const MCAP_MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// Whether `path` looks like an MCAP file (by its magic bytes, or its extension).
 pub fn is_mcap(path: &Path) -> bool {
     use std::io::Read as _;
     if path.is_dir() {
@@ -508,9 +567,11 @@ pub fn is_mcap(path: &Path) -> bool {
     let mut magic = [0u8; 8];
     if let Ok(mut f) = std::fs::File::open(path)
         && f.read_exact(&mut magic).is_ok()
+        && &magic == MCAP_MAGIC
     {
-        return &magic == b"\x89MCAP0\r\n";
+        return true;
     }
+    // Named .mcap: a flight log, whatever its bytes (the reader says what is wrong with it).
     path.extension().is_some_and(|e| e == "mcap")
 }
 
@@ -545,18 +606,26 @@ fn arr4(v: &Value, key: &str) -> [f64; 4] {
 /// Read the flight of a `wac sitl` log (ground truth) or a `wac fly` log (poses).
 pub fn read_mcap(path: &Path, config: &Config) -> Result<FlightRecord> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    if !bytes.starts_with(MCAP_MAGIC) {
+        return Err(Error::Input(format!(
+            "{}: not an MCAP file (it does not start with the MCAP magic)",
+            path.display()
+        )));
+    }
     let stream =
         mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
             .map_err(|e| Error::Input(format!("{}: not an MCAP file: {e}", path.display())))?;
     let mut msgs: Vec<(String, u64, Value)> = Vec::new();
-    let mut truncated = false;
+    // A log closed properly ends with the MCAP magic (after its footer); a killed writer's
+    // or a cut copy's does not.
+    let mut truncated = !bytes.ends_with(MCAP_MAGIC);
+    let mut damaged = 0;
     for m in stream {
         match m {
-            Ok(m) => {
-                if let Ok(v) = serde_json::from_slice::<Value>(&m.data) {
-                    msgs.push((m.channel.topic.clone(), m.log_time, v));
-                }
-            }
+            Ok(m) => match serde_json::from_slice::<Value>(&m.data) {
+                Ok(v) => msgs.push((m.channel.topic.clone(), m.log_time, v)),
+                Err(_) => damaged += 1,
+            },
             Err(_) => {
                 truncated = true;
                 break;
@@ -565,16 +634,18 @@ pub fn read_mcap(path: &Path, config: &Config) -> Result<FlightRecord> {
     }
     msgs.sort_by_key(|(_, t, _)| *t);
     let has = |topic: &str| msgs.iter().any(|(t, _, _)| t == topic);
-    if has("/sitl/truth") {
-        Ok(sitl_flight(&msgs, truncated, config))
+    let mut flight = if has("/sitl/truth") {
+        sitl_flight(&msgs, truncated, config)
     } else if has("/fly/pose") {
-        Ok(fly_flight(&msgs, truncated, config))
+        fly_flight(&msgs, truncated, config)
     } else {
-        Err(Error::Input(format!(
+        return Err(Error::Input(format!(
             "{}: neither a wac sitl log (/sitl/truth) nor a wac fly log (/fly/pose)",
             path.display()
-        )))
-    }
+        )));
+    };
+    flight.damaged = damaged;
+    Ok(flight)
 }
 
 fn sitl_flight(msgs: &[(String, u64, Value)], truncated: bool, config: &Config) -> FlightRecord {
@@ -777,6 +848,7 @@ mod tests {
             target_height: 2.0,
             dt,
             truncated: false,
+            damaged: 0,
             recovery_from: Some(2.0),
         }
     }
@@ -832,5 +904,34 @@ mod tests {
         assert_eq!(json["metrics"]["hover_success"], Value::Bool(true));
         let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
         assert!(md.contains("figures/attitude.svg"));
+    }
+
+    #[test]
+    fn a_short_flight_or_a_damaged_log_is_a_warning_and_no_engage_no_success() {
+        let c = Config::embedded();
+        let r = FlightReport::new(&flight(300, 0.0), 5.0, &c);
+        let w = r.warnings();
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(
+            w[0].contains("the flight covers 2.00 s of the 5.00 s report window"),
+            "{w:?}"
+        );
+        assert!(r.text().contains("warning: the flight covers"));
+        let mut f = flight(1000, 0.0);
+        f.truncated = true;
+        f.damaged = 3;
+        let r = FlightReport::new(&f, 5.0, &c);
+        let t = r.text();
+        assert!(t.contains("warning: the log is truncated"), "{t}");
+        assert!(
+            t.contains("warning: 3 message(s) of the log are damaged"),
+            "{t}"
+        );
+        // Never engaged: the flight controller held it; that is no hover success.
+        let mut f = flight(1000, 0.0);
+        f.engaged_at = None;
+        let r = FlightReport::new(&f, 5.0, &c);
+        assert!(!r.metrics.hover_success && !r.clean_hover());
+        assert!(r.text().contains("hover success: no, never engaged"));
     }
 }

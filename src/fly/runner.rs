@@ -98,14 +98,12 @@ impl FlySummary {
         let c = &self.counters;
         let mut t = format!(
             "wac fly: {} cycles ({} engaged); pose arrival to MOTORS sent while engaged: \
-             p50 {} us, p99 {} us, max {} us\n\
+             {}\n\
              link: rx_pose_ok {}, rx_rejected {}, rx_foreign {}, rx_stale {}, tx_err {}; \
              ended {} ({}), {} mode changes\n",
             self.cycles,
             self.engaged_cycles,
-            l.p50_us,
-            l.p99_us,
-            l.max_us,
+            l.text(),
             c.rx_pose_ok(),
             c.rx_rejected,
             c.rx_foreign,
@@ -120,7 +118,7 @@ impl FlySummary {
             t += &format!(
                 "px4 link: odometry {}, status {}, acks {}, rejected {}; sent ActuatorMotors {}, \
                  OffboardControlMode {}, VehicleCommand {}; odometry arrival to ActuatorMotors \
-                 published: p50 {} us, p99 {} us ({} samples); {} problem(s) reported\n",
+                 published: {} ({} samples); {} problem(s) reported\n",
                 c.rx_odometry,
                 c.rx_status,
                 c.rx_ack,
@@ -128,8 +126,7 @@ impl FlySummary {
                 c.tx_motors,
                 c.tx_proof,
                 c.tx_command,
-                l.p50_us,
-                l.p99_us,
+                l.text(),
                 l.count,
                 io.problems.len()
             );

@@ -484,6 +484,7 @@ impl SimVehicle {
             target_height: self.cfg.start_height_m,
             dt: self.dt,
             truncated: false,
+            damaged: 0,
             recovery_from: self
                 .events
                 .iter()

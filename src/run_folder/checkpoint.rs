@@ -266,8 +266,18 @@ pub fn save(
     fsio::replace_dir(&staging, dir)
 }
 
+/// Find the weights file behind `path`: the file itself (a weights file of any name), or
+/// the `model.safetensors` of a checkpoint folder or of a run folder's checkpoint
+/// ([`resolve`]).
+pub fn resolve_model(path: &Path) -> Result<PathBuf> {
+    if path.is_file() {
+        return Ok(path.to_path_buf());
+    }
+    resolve(path).map(|dir| model_path(&dir))
+}
+
 /// Find the checkpoint folder behind `path`: a checkpoint folder itself, a run folder (its
-/// `checkpoints/best`, else `checkpoints/latest`), or a `model.safetensors` file.
+/// `checkpoints/best`, else `checkpoints/latest`), or the folder of a weights file.
 pub fn resolve(path: &Path) -> Result<PathBuf> {
     if path.is_file() {
         return path
@@ -293,8 +303,12 @@ pub fn resolve(path: &Path) -> Result<PathBuf> {
 /// Load and check `model.safetensors` of a checkpoint folder, with the configuration it
 /// carries.
 pub fn load_model(dir: &Path) -> Result<(TensorSet, Config)> {
-    let path = model_path(dir);
-    let set = TensorSet::load(&path)?;
+    load_model_file(&model_path(dir))
+}
+
+/// Load and check a weights file (any name), with the configuration it carries.
+pub fn load_model_file(path: &Path) -> Result<(TensorSet, Config)> {
+    let set = TensorSet::load(path)?;
     let format = set.require_meta("checkpoint_format")?;
     if format != FORMAT {
         return Err(Error::Model(format!(
@@ -342,7 +356,7 @@ pub fn load_replay(dir: &Path, capacity: usize) -> Result<Replay<Real>> {
 /// The actor of a checkpoint (for evaluation and flight), with the checkpoint's configuration.
 pub fn load_actor(path: &Path) -> Result<(Mlp<Real>, Config, PathBuf)> {
     let dir = resolve(path)?;
-    let (set, config) = load_model(&dir)?;
+    let (set, config) = load_model_file(&resolve_model(path)?)?;
     let actor = Mlp::<Real>::load_from(&set, "actor")?;
     Ok((actor, config, dir))
 }

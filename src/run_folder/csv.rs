@@ -151,8 +151,11 @@ impl<'a> RowReader<'a> {
 
     fn bad(&self, col: Column, raw: &str, what: &str) -> Error {
         Error::Input(format!(
-            "{}:{}: column `{}`: `{raw}` {what}",
-            self.file, self.line, col.name
+            "{}:{}: column `{}`: `{}` {what}",
+            self.file,
+            self.line,
+            col.name,
+            crate::error::quoted(raw)
         ))
     }
 

@@ -169,7 +169,8 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
     let learn_from = st.global_step.saturating_sub(replay.len() as u64) + t.learning_starts;
 
     // BOOKKEEPING: progress, the wall clock (continued on a resume), the current log window.
-    let mut progress = Progress::new(t.steps, opts.quiet, t.progress_seconds, t.algo.name());
+    let mut progress = Progress::new(t.steps, opts.quiet, t.progress_seconds, t.algo.name())
+        .warm_up_until(learn_from);
     if opts.resume.is_some() {
         let replay_was = if st.replay_saved {
             "restored"
@@ -346,11 +347,14 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
 
 /// The error that stops a run whose numbers stopped being finite: `what` happened `at`.
 fn diverged(run: &RunFolder, what: &str, at: &str) -> Error {
-    Error::Diverged(format!(
-        "{}: {what} {at}; the last good checkpoint is in {}",
-        run.path().display(),
-        run.latest().display()
-    ))
+    // Name a checkpoint only if there is one (a run can diverge before its first).
+    let latest = run.latest();
+    let where_ = if latest.is_dir() {
+        format!("the last good checkpoint is in {}", latest.display())
+    } else {
+        "no checkpoint was saved before it (the first comes at train.eval_every)".to_string()
+    };
+    Error::Diverged(format!("{}: {what} {at}; {where_}", run.path().display()))
 }
 
 /// A run folder opened for training, with the loop's state.
