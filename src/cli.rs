@@ -2,8 +2,6 @@
 //!
 //! Commands are thin: each parses its arguments, builds the validated [`Config`], calls one
 //! library function and prints. Doc comments here are the `--help` text.
-//!
-//! Touches [`crate::config`] and the module behind each subcommand.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -58,7 +56,7 @@ pub enum Command {
     /// episodes); prints a [pid] table for the airframe file (docs/airframes.md).
     Tune(TuneArgs),
     /// fly + sitl + ENGAGE on loopback in one process, ending with the hover report
-    /// (exit code 0 for a hover without failsafe).
+    /// (exit code 0 for a hover of the engaged policy without failsafe; 1 otherwise).
     Demo(DemoArgs),
 }
 

@@ -8,9 +8,6 @@
 //! motor log through the model or to script it. What the CSV cannot say (a stop at the
 //! episode limit or a crash before the rows ran out, clipped commands) is returned as
 //! [`SimOutcome::notes`] for the terminal.
-//!
-//! Touches [`crate::task`] (the environment), [`crate::pid`] (the PID controller) and
-//! [`crate::seeding`] (the kick).
 
 use std::io::Write;
 use std::path::Path;

@@ -2,25 +2,12 @@
 //! and what happened, through the library and the binary.
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
 
 use wac::config::{Config, ConfigBuilder};
 use wac::train::{self, TrainOptions};
 
-fn wac(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_wac"))
-        .args(args)
-        .output()
-        .expect("the wac binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+mod common;
+use common::{text, wac};
 
 fn config(sets: &[&str]) -> Config {
     let mut b = ConfigBuilder::new();

@@ -6,8 +6,6 @@
 //! over the last seconds of the current phase, and the ETA is per phase: during the warm-up it
 //! covers the warm-up and says that the learning steps' speed is not known yet; during learning
 //! it comes from the learning speed alone (a warm-up speed would promise "ETA 0 s").
-//!
-//! Touches nothing but the terminal (indicatif).
 
 use std::io::IsTerminal;
 use std::time::Instant;
