@@ -79,7 +79,7 @@ fn bench_learn<M: Measurement + 'static>(c: &mut Criterion<M>) {
 fn bench_inference<T: Float, M: Measurement + 'static>(c: &mut Criterion<M>) {
     let mut rng = seeding::stream(2, "bench");
     let actor: Mlp<T> = Mlp::init(MlpSpec::actor(16, 4), OutputInit::Uniform(3e-3), &mut rng);
-    let mut inf = ActorInference::new(&actor).expect("16 -> 4");
+    let mut inf = ActorInference::new(&actor, 16).expect("16 -> 4");
     let obs: [f64; 16] = std::array::from_fn(|i| (i as f64 * 0.37).sin());
     c.bench_function(&format!("actor_forward_{}", T::NAME), |b| {
         b.iter(|| black_box(inf.forward(black_box(&obs))))

@@ -30,6 +30,7 @@ pub mod fsio;
 pub mod mcap_log;
 pub mod motor;
 pub mod nn;
+pub mod observation;
 pub mod perturb;
 pub mod pid;
 pub mod plot;

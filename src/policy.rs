@@ -3,10 +3,12 @@
 //! Evaluation, `wac sim`, `wac fly` and `wac sitl` fly anything that maps an observation to
 //! four motor voltages: a trained actor (wrapped with its action map) or the nominal PID.
 //!
-//! Touches [`crate::task`] (observation and action types) and [`crate::pid`].
+//! Touches [`crate::task`] (observation and action types), [`crate::observation`] (what a
+//! trained actor sees) and [`crate::pid`].
 
 use crate::config::Config;
 use crate::nn::{ActorInference, Mlp, Real};
+use crate::observation::{MAX_OBS, NetObs, ObsBuilder};
 use crate::pid::{Gains, Limits, Pid};
 use crate::task::{Action, ActionMapper, Obs};
 
@@ -51,28 +53,44 @@ impl Policy for PidPolicy {
     }
 }
 
-/// A trained actor as a [`Policy`]: the deterministic mu(s), mapped to volts by the task's
-/// action map. Allocates nothing per call.
+/// A trained actor as a [`Policy`]: the deterministic mu(s) of the network observation of
+/// `config.observation` (built by the same [`ObsBuilder`] as in training, reset with the
+/// policy), mapped to volts by the task's action map. Allocates nothing per call.
 #[derive(Clone, Debug)]
 pub struct ActorPolicy {
     infer: ActorInference<Real>,
     mapper: ActionMapper,
+    builder: ObsBuilder,
+    last: NetObs,
     name: String,
 }
 
 impl ActorPolicy {
-    /// Wrap `actor` (copied) with the action map of `config`.
+    /// Wrap `actor` (copied) with the observation layout and the action map of `config`;
+    /// fails if the actor's input is not that layout's.
     pub fn new(actor: &Mlp<Real>, config: &Config, name: &str) -> crate::Result<Self> {
+        let builder = ObsBuilder::new(config);
         Ok(ActorPolicy {
-            infer: ActorInference::new(actor)?,
+            infer: ActorInference::new(actor, builder.dim())?,
             mapper: ActionMapper::for_task(&config.task, &config.airframe),
+            builder,
+            last: [0.0; MAX_OBS],
             name: name.to_string(),
         })
     }
 
-    /// The actor's normalised action for `obs`.
+    /// The actor's normalised action for the sensor observation `obs` (advances the
+    /// observation builder: one call per control step).
     pub fn action(&mut self, obs: &Obs) -> Action {
-        self.infer.forward(obs)
+        self.last = self.builder.build(obs);
+        let a = self.infer.forward(&self.last[..self.builder.dim()]);
+        self.builder.executed(&a);
+        a
+    }
+
+    /// The network observation the last action was computed from.
+    pub fn last_input(&self) -> &[f64] {
+        &self.last[..self.builder.dim()]
     }
 }
 
@@ -80,9 +98,11 @@ impl Policy for ActorPolicy {
     fn name(&self) -> &str {
         &self.name
     }
-    fn reset(&mut self) {}
+    fn reset(&mut self) {
+        self.builder.reset();
+    }
     fn act(&mut self, obs: &Obs) -> Action {
-        let a = self.infer.forward(obs);
+        let a = self.action(obs);
         self.mapper.volts(&a)
     }
 }

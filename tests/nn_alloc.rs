@@ -86,7 +86,7 @@ fn learn_allocations(algo: &str) {
 fn inference_allocates_nothing_and_updates_only_inside_gemm() {
     let mut rng = seeding::stream(1, "alloc");
     let actor: Mlp<f32> = Mlp::init(MlpSpec::actor(16, 4), OutputInit::Uniform(3e-3), &mut rng);
-    let mut inf = ActorInference::new(&actor).expect("actor");
+    let mut inf = ActorInference::new(&actor, 16).expect("actor");
     let gain: Mlp<f64> = Mlp::init(MlpSpec::gain_net(16, 7), OutputInit::FanIn, &mut rng);
     let mut ginf = MlpInference::new(&gain);
     let mut obs = [0.1; 16];

@@ -105,8 +105,8 @@ fn actor_round_trip_is_bit_exact() {
 
     let obs: [f64; 16] = std::array::from_fn(|i| (i as f64 * 0.7).cos() * 3.0);
     let (mut a, mut b) = (
-        ActorInference::new(&net).expect("actor"),
-        ActorInference::new(&back).expect("actor"),
+        ActorInference::new(&net, 16).expect("actor"),
+        ActorInference::new(&back, 16).expect("actor"),
     );
     assert_eq!(
         a.forward(&obs).map(f64::to_bits),

@@ -45,6 +45,22 @@ pub struct ExperimentConfig {
     pub bootstrap_seed: u64,
     /// Ablations, each run on every seed.
     pub ablation: Vec<AblationConfig>,
+    /// The policy-quality benchmark (`quality.md`, `quality.json`; src/experiment/quality.rs).
+    pub quality: QualityConfig,
+}
+
+/// The policy-quality benchmark of `wac experiment`: every run's final policy
+/// (`checkpoints/latest`) and the one `wac eval RUN` flies (`checkpoints/best`), beside the
+/// nominal PID, on nominal and each scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QualityConfig {
+    /// Run the benchmark after the runs (and after `--merge`).
+    pub enabled: bool,
+    /// Scenarios flown (nominal first, then the disturbances).
+    pub scenarios: Vec<super::Scenario>,
+    /// Episodes per model and scenario (the seeds of `eval.seed`).
+    pub episodes: usize,
 }
 
 impl ExperimentConfig {
@@ -58,6 +74,18 @@ impl ExperimentConfig {
     }
 
     pub(super) fn validate(&self, v: &mut Validator) {
+        v.check(
+            "experiment.quality.episodes",
+            self.quality.episodes,
+            self.quality.episodes >= 1,
+            "must be at least 1",
+        );
+        v.check(
+            "experiment.quality.scenarios",
+            format!("{:?}", self.quality.scenarios),
+            !self.quality.enabled || !self.quality.scenarios.is_empty(),
+            "must name at least one scenario when experiment.quality.enabled = true",
+        );
         let mut seen = Vec::new();
         for (i, a) in self.algos.iter().enumerate() {
             v.check(

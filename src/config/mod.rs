@@ -8,7 +8,7 @@
 //! starts. Error messages name the layer (file), the key and the value, and say what is allowed.
 //!
 //! One file per section (or group): `airframe`, `task`, `pid`, `train`, `network`, `noise`,
-//! `wac`, `fly` (`[fly]` and `[sitl]`), `eval`, `experiment`; each defines its section's types
+//! `wac`, `observation`, `fly` (`[fly]` and `[sitl]`), `eval`, `experiment`; each defines its section's types
 //! and validation, with its tests beside it. `builder` is the layered loading, `validate` the
 //! problem collector. A new section: a file, a field of [`Config`], a table in
 //! `configs/wac.toml`, a `validate` call in [`Config::validate`].
@@ -22,6 +22,7 @@ mod experiment;
 mod fly;
 mod network;
 mod noise;
+mod observation;
 mod pid;
 mod px4;
 mod task;
@@ -40,16 +41,17 @@ pub use eval::{
     EvalConfig, GustConfig, ImpulseConfig, PayloadConfig, Scenario, SensorNoiseConfig,
     WeakMotorConfig,
 };
-pub use experiment::{AblationConfig, ExperimentConfig};
+pub use experiment::{AblationConfig, ExperimentConfig, QualityConfig};
 pub use fly::{FlyConfig, SitlConfig};
 pub use network::{Activation, NetworkConfig};
 pub use noise::{NoiseConfig, NoiseKind};
+pub use observation::{ObsLayout, ObservationConfig};
 pub use pid::{PidConfig, PidGains};
 pub use px4::{FailsafeAction, LinkKind, Px4Config};
 pub use task::{ActionMap, TaskConfig};
-pub use train::{Algo, ReplayCheckpoint, TrainConfig};
+pub use train::{Algo, ReplayCheckpoint, ShapingConfig, TrainConfig};
 pub use validate::{Validator, is_name};
-pub use wac::{Decay, WacConfig};
+pub use wac::{BcAfterWithdrawal, Decay, WacConfig};
 
 use crate::error::{Error, Result};
 
@@ -107,6 +109,8 @@ pub struct Config {
     pub airframe: Airframe,
     /// The hover task.
     pub task: TaskConfig,
+    /// What the policy's networks see.
+    pub observation: ObservationConfig,
     /// The cascaded PID (watcher and baseline).
     pub pid: PidConfig,
     /// The training loop and hyperparameters.
@@ -147,6 +151,13 @@ impl Config {
         let mut v = Validator::new(origins);
         self.airframe.validate(&mut v);
         self.task.validate(&mut v);
+        self.observation.validate(&mut v);
+        v.check(
+            "wac.finetune",
+            self.wac.finetune,
+            !self.wac.finetune || self.observation.layout == ObsLayout::Rlschool,
+            "must be false unless observation.layout = \"rlschool\" (the gain net reads the 16 sensor values of the replayed observations)",
+        );
         self.pid.validate(&mut v);
         self.train.validate(&mut v);
         self.network.validate(&mut v);

@@ -100,11 +100,28 @@ pub struct TrainConfig {
     /// parameter by 1 +- U(lo, hi) (`crate::perturb`; [0, 0]: off). The watcher, the action map
     /// and the evaluations keep the nominal airframe.
     pub perturb: [f64; 2],
+    /// Learner-side reward shaping (`[train.shaping]`): added to the task's reward before
+    /// `reward_scale`, for what replay stores only; the task's reward (and every report) is
+    /// unchanged.
+    pub shaping: ShapingConfig,
+}
+
+/// Learner-side reward shaping terms, per step (all 0: the task's reward exactly).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShapingConfig {
+    /// Weight of -|p_xy|, the horizontal distance from the target, per metre.
+    pub horizontal: f64,
+    /// Weight of -|a_t - a_(t-1)|^2, the squared change of the normalised action (from an
+    /// episode's second step on).
+    pub action_rate: f64,
 }
 
 impl TrainConfig {
     pub(super) fn validate(&self, v: &mut Validator) {
         super::eval::check_perturb(v, "train.perturb", self.perturb);
+        v.nonneg("train.shaping.horizontal", self.shaping.horizontal);
+        v.nonneg("train.shaping.action_rate", self.shaping.action_rate);
         v.check(
             "train.steps",
             self.steps,

@@ -16,6 +16,17 @@ pub enum Decay {
     Exponential,
 }
 
+/// What the behaviour-cloning term does once the watcher is withdrawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BcAfterWithdrawal {
+    /// Off: from the withdrawal on WAC learns as DDPG exactly.
+    Off,
+    /// Kept on the stored transitions: those collected before the withdrawal carry their
+    /// lambda > 0 and keep pulling the actor towards the watcher until they leave the buffer.
+    Stored,
+}
+
 /// The watcher and its blend (method.md section 5). Used only by `algo = "wac"`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -42,6 +53,8 @@ pub struct WacConfig {
     pub finetune_lr: f64,
     /// Weight of the behaviour-cloning term lambda |mu(s) - a_W|^2 in the actor loss (0: off).
     pub bc_weight: f64,
+    /// The behaviour-cloning term after the withdrawal: "off" (DDPG exactly) or "stored".
+    pub bc_after_withdrawal: BcAfterWithdrawal,
 }
 
 impl WacConfig {

@@ -138,6 +138,10 @@ pub struct HoverMetrics {
     /// Fraction of steady-window steps inside the band, pooled over episodes; steps a
     /// crashed episode did not fly count as outside.
     pub time_in_band: f64,
+    /// Horizontal hold: fraction of steady-window steps within [`HOLD_RADIUS`] of the target
+    /// horizontally, pooled over episodes; steps a crashed episode did not fly count as
+    /// outside.
+    pub horizontal_hold: f64,
     /// Hover success: no crash and `time_in_band >= success_fraction`.
     pub hover_success: bool,
     /// Episodes that pass the rule on their own.
@@ -308,6 +312,27 @@ pub fn in_band_count(t: &Trajectory, rule: &HoverCriterion) -> (usize, usize) {
     (inside, planned)
 }
 
+/// Radius of the horizontal hold, m: a step holds if the vehicle is this close to the target
+/// horizontally.
+pub const HOLD_RADIUS: f64 = 0.5;
+
+/// Fraction of the steady window within [`HOLD_RADIUS`] of the target horizontally, pooled
+/// over the trajectories (steps a crash cut off count as outside).
+pub fn horizontal_hold(trajs: &[Trajectory], rule: &HoverCriterion) -> f64 {
+    let (inside, planned) = trajs.iter().fold((0, 0), |(i, p), t| {
+        let planned = t.planned_steps.saturating_sub(rule.settle_steps);
+        let inside = window(t, rule.settle_steps, t.planned_steps)
+            .filter(|(_, s)| s.horizontal_distance() < HOLD_RADIUS)
+            .count();
+        (i + inside, p + planned)
+    });
+    if planned == 0 {
+        f64::NAN
+    } else {
+        inside as f64 / planned as f64
+    }
+}
+
 /// Fraction of the steady window inside the band, pooled over the trajectories.
 pub fn time_in_band(trajs: &[Trajectory], rule: &HoverCriterion) -> f64 {
     let (inside, planned) = trajs.iter().fold((0, 0), |(i, p), t| {
@@ -352,6 +377,7 @@ pub fn hover_metrics(
         std_return: ret.std(),
         mean_length: len.mean(),
         time_in_band: time_in_band(trajs, rule),
+        horizontal_hold: horizontal_hold(trajs, rule),
         hover_success: hover_success(trajs, rule),
         successful_episodes: trajs
             .iter()

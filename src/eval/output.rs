@@ -111,6 +111,13 @@ pub fn table_rows(report: &EvalReport) -> Vec<(String, Vec<String>)> {
             cells(&|m| pct(m.metrics.time_in_band)),
         ),
         (
+            format!(
+                "horizontal hold, within {} m ({window})",
+                super::metrics::HOLD_RADIUS
+            ),
+            cells(&|m| pct(m.metrics.horizontal_hold)),
+        ),
+        (
             "|x| mean / rms / max (m)".to_string(),
             cells(&|m| dev3(&m.metrics.steady.deviation.x)),
         ),

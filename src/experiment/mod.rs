@@ -33,6 +33,7 @@
 //! and, through [`summary`], the evaluation and the plots.
 
 pub mod curves;
+pub mod quality;
 mod render;
 pub mod stats;
 pub mod summary;
@@ -497,6 +498,13 @@ fn execute(
             eprintln!("warning: {w}");
         }
     }
+    if config.experiment.quality.enabled && !interrupted {
+        let dirs: Vec<PathBuf> = specs
+            .iter()
+            .map(|s| dir.join("runs").join(&s.name))
+            .collect();
+        quality::write(config, &dirs, dir, opts.quiet)?;
+    }
     if interrupted {
         say(&format!(
             "partial summary written; continue with `wac experiment --resume {}`",
@@ -605,6 +613,9 @@ pub fn merge(
         if !opts.quiet {
             eprintln!("warning: {w}");
         }
+    }
+    if config.experiment.quality.enabled {
+        quality::write(&config, &found, &dir, opts.quiet)?;
     }
     Ok(ExperimentOutcome {
         dir,

@@ -248,6 +248,14 @@ impl FlightReport {
                 ),
             ),
             (
+                format!(
+                    "horizontal hold, within {} m (after {} s)",
+                    crate::eval::metrics::HOLD_RADIUS,
+                    f(self.rule.settle_steps as f64 * self.dt)
+                ),
+                format!("{:.1}%", 100.0 * m.horizontal_hold),
+            ),
+            (
                 "height - target mean / rms / max |.| (m)".to_string(),
                 dev(&st.deviation.z),
             ),

@@ -14,7 +14,7 @@ use crate::nn::float::Float;
 #[cfg(target_arch = "x86_64")]
 use crate::nn::float::has_avx2;
 use crate::nn::mlp::Mlp;
-use crate::task::{ACT_DIM, Action, OBS_DIM, Obs};
+use crate::task::{ACT_DIM, Action};
 
 /// One layer's place in the inference buffers.
 #[derive(Clone, Copy, Debug)]
@@ -160,11 +160,12 @@ pub struct ActorInference<T> {
 }
 
 impl<T: Float> ActorInference<T> {
-    /// Prepare an actor; fails unless it maps 16 observation values to 4 actions.
-    pub fn new(actor: &Mlp<T>) -> Result<Self> {
-        if actor.input_dim() != OBS_DIM || actor.output_dim() != ACT_DIM {
+    /// Prepare an actor; fails unless it maps `obs_dim` observation values (the layout of
+    /// its `[observation]`) to 4 actions.
+    pub fn new(actor: &Mlp<T>, obs_dim: usize) -> Result<Self> {
+        if actor.input_dim() != obs_dim || actor.output_dim() != ACT_DIM {
             return Err(Error::Model(format!(
-                "an actor maps {OBS_DIM} observations to {ACT_DIM} actions, this network maps {} to {}",
+                "an actor of this observation layout maps {obs_dim} observations to {ACT_DIM} actions, this network maps {} to {}",
                 actor.input_dim(),
                 actor.output_dim()
             )));
@@ -176,7 +177,7 @@ impl<T: Float> ActorInference<T> {
 
     /// The actor's action for `obs` (normalised units; the actor's output activation decides
     /// the range, [-1, 1] for tanh). Allocates nothing.
-    pub fn forward(&mut self, obs: &Obs) -> Action {
+    pub fn forward(&mut self, obs: &[f64]) -> Action {
         let mut y = [0.0; ACT_DIM];
         self.net.forward_into(obs, &mut y);
         y

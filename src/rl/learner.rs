@@ -18,7 +18,7 @@ use crate::rl::ac::{ActorCritic, Minibatch, UpdateStats};
 use crate::rl::noise::Noise;
 use crate::rl::replay::Replay;
 use crate::seeding::Rng;
-use crate::task::{ACT_DIM, Action, OBS_DIM, Obs};
+use crate::task::{ACT_DIM, Action};
 
 /// What a learner decided for one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -76,9 +76,10 @@ pub trait Learner: Send {
     fn begin_episode(&mut self) {
         self.shared_mut().noise.reset();
     }
-    /// The action for `obs` at step `t` of the episode and global step `k`: by default the
-    /// behaviour of QAC and DDPG, clip(mu(s) + n, -1, 1).
-    fn act(&mut self, obs: &Obs, _t: usize, k: u64, rng: &mut Rng) -> Decision {
+    /// The action for the network observation `obs` ([`crate::observation`], its first 16
+    /// values the sensor observation) at step `t` of the episode and global step `k`: by
+    /// default the behaviour of QAC and DDPG, clip(mu(s) + n, -1, 1).
+    fn act(&mut self, obs: &[f64], _t: usize, k: u64, rng: &mut Rng) -> Decision {
         Decision::actor(self.shared_mut().behaviour(obs, k, rng))
     }
     /// One learning step from `replay` at global step `k`.
@@ -114,10 +115,15 @@ pub trait Learner: Send {
     }
 }
 
+/// Values of the network observation of a configuration (`[observation]`).
+pub fn obs_dim(config: &Config) -> usize {
+    crate::observation::layout_dim(config.observation.layout)
+}
+
 /// The actor's architecture for a configuration.
 pub fn actor_spec(config: &Config) -> MlpSpec {
     MlpSpec::stack(
-        OBS_DIM,
+        obs_dim(config),
         &config.network.actor_hidden,
         ACT_DIM,
         config.network.activation.into(),
@@ -128,7 +134,7 @@ pub fn actor_spec(config: &Config) -> MlpSpec {
 /// The critic's architecture for a configuration.
 pub fn critic_spec(config: &Config) -> CriticSpec {
     CriticSpec {
-        obs_dim: OBS_DIM,
+        obs_dim: obs_dim(config),
         act_dim: ACT_DIM,
         state_width: config.network.critic_state,
         action_width: config.network.critic_action,
@@ -179,19 +185,19 @@ impl Shared {
         Ok(Shared {
             ac,
             noise: Noise::new(&config.noise),
-            batch: Minibatch::new(OBS_DIM, ACT_DIM, t.batch_size),
+            batch: Minibatch::new(obs_dim(config), ACT_DIM, t.batch_size),
             idx: Vec::with_capacity(t.batch_size),
             gamma: t.gamma,
             tau: t.tau,
             timeout_is_terminal: t.timeout_is_terminal,
             y: vec![0.0; t.batch_size],
-            one: DMatrix::zeros(OBS_DIM, 1),
+            one: DMatrix::zeros(obs_dim(config), 1),
             tape,
         })
     }
 
     /// The deterministic actor's action mu(s).
-    pub fn actor_action(&mut self, obs: &Obs) -> Action {
+    pub fn actor_action(&mut self, obs: &[f64]) -> Action {
         for (d, &x) in self.one.as_mut_slice().iter_mut().zip(obs) {
             *d = Real::of_f64(x);
         }
@@ -200,7 +206,7 @@ impl Shared {
     }
 
     /// The behaviour action clip(mu(s) + n, -1, 1), with the noise at global step `k`.
-    pub fn behaviour(&mut self, obs: &Obs, k: u64, rng: &mut Rng) -> Action {
+    pub fn behaviour(&mut self, obs: &[f64], k: u64, rng: &mut Rng) -> Action {
         let mu = self.actor_action(obs);
         let n = self.noise.sample(k, rng);
         std::array::from_fn(|i| (mu[i] + n[i]).clamp(-1.0, 1.0))
@@ -237,7 +243,7 @@ pub(crate) mod testing {
     use crate::config::ConfigBuilder;
     use crate::rl::replay::Transition;
     use crate::seeding;
-    use crate::task::{ActionMapper, HoverTask};
+    use crate::train::env::TrainEnv;
 
     /// The built-in configuration with `algo`, a small batch and these `--set` overrides.
     pub fn config(algo: &str, extra: &[&str]) -> Config {
@@ -250,32 +256,34 @@ pub(crate) mod testing {
         b.build().unwrap()
     }
 
-    /// `n` transitions of `learner` flying the hover task from global step 0.
+    /// `n` transitions of `learner` flying the training environment from global step 0.
     pub fn collect(learner: &mut dyn Learner, config: &Config, n: usize) -> Replay<Real> {
-        let mut env = HoverTask::new(config);
-        let mapper = ActionMapper::new(config.task.action_map, &config.airframe);
+        let mut env = TrainEnv::new(config);
+        let dim = env.obs_dim();
         let mut rng = seeding::stream(7, "collect");
         let mut replay = Replay::new(n);
         learner.begin_episode();
-        let mut obs = env.reset(&mut rng);
+        let mut episode = 0;
+        let mut obs = env.reset(&mut rng, episode);
         for k in 0..n as u64 {
-            let d = learner.act(&obs, env.t(), k, &mut rng);
-            let step = env.step(&mapper.volts(&d.action)).unwrap();
+            let d = learner.act(&obs[..dim], env.task.t(), k, &mut rng);
+            let es = env.step(&d.action).unwrap();
             replay.push(&Transition {
-                s: &obs,
+                s: &obs[..dim],
                 a: &d.action,
-                r: config.train.reward_scale * step.reward,
-                s2: &step.obs,
-                terminated: step.terminated,
-                truncated: step.truncated,
+                r: config.train.reward_scale * es.shaped_reward,
+                s2: &es.obs[..dim],
+                terminated: es.step.terminated,
+                truncated: es.step.truncated,
                 lambda: d.lambda,
                 a_w: &d.a_w,
                 integ: d.integ,
             });
-            obs = step.obs;
-            if step.done() {
+            obs = es.obs;
+            if es.step.done() {
                 learner.begin_episode();
-                obs = env.reset(&mut rng);
+                episode += 1;
+                obs = env.reset(&mut rng, episode);
             }
         }
         replay
@@ -289,6 +297,7 @@ mod tests {
     use crate::nn::Network;
     use crate::rl::make_learner;
     use crate::seeding;
+    use crate::task::OBS_DIM;
 
     #[test]
     fn network_shapes_follow_the_config() {

@@ -16,19 +16,19 @@ use crate::error::{Error, Result};
 use crate::nn::{Float, TensorSet};
 use crate::rl::ac::Minibatch;
 use crate::seeding::Rng;
-use crate::task::{ACT_DIM, Action, OBS_DIM, Obs};
+use crate::task::{ACT_DIM, Action};
 
 /// One transition, as pushed by the training loop.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Transition<'a> {
-    /// Observation before the step.
-    pub s: &'a Obs,
+    /// Network observation before the step.
+    pub s: &'a [f64],
     /// The action executed (normalised), i.e. after any blend.
     pub a: &'a Action,
     /// The scaled reward.
     pub r: f64,
-    /// Observation after the step.
-    pub s2: &'a Obs,
+    /// Network observation after the step (as long as `s`).
+    pub s2: &'a [f64],
     /// The step ended the episode in a crash.
     pub terminated: bool,
     /// The step reached the time limit.
@@ -47,6 +47,8 @@ pub struct Replay<T> {
     capacity: usize,
     len: usize,
     next: usize,
+    /// Values per observation (set by the first push, or by a load).
+    obs_dim: usize,
     s: Vec<T>,
     a: Vec<T>,
     r: Vec<T>,
@@ -58,11 +60,12 @@ pub struct Replay<T> {
     integ: Vec<f64>,
 }
 
+/// The stored fields and their widths (0: the observation's, `obs_dim`).
 const FIELDS: [(&str, usize); 8] = [
-    ("s", OBS_DIM),
+    ("s", 0),
     ("a", ACT_DIM),
     ("r", 1),
-    ("s2", OBS_DIM),
+    ("s2", 0),
     ("terminated", 1),
     ("truncated", 1),
     ("lambda", 1),
@@ -76,6 +79,7 @@ impl<T: Float> Replay<T> {
             capacity: capacity.max(1),
             len: 0,
             next: 0,
+            obs_dim: 0,
             s: Vec::new(),
             a: Vec::new(),
             r: Vec::new(),
@@ -103,8 +107,25 @@ impl<T: Float> Replay<T> {
         self.capacity
     }
 
-    /// Store a transition, overwriting the oldest once full.
+    /// Values per stored observation (0 before the first push).
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Store a transition, overwriting the oldest once full. Every transition of a buffer has
+    /// observations of the same length (the first push sets it).
     pub fn push(&mut self, t: &Transition<'_>) {
+        if self.len == 0 && self.next == 0 {
+            self.obs_dim = t.s.len();
+        }
+        assert!(
+            t.s.len() == self.obs_dim && t.s2.len() == self.obs_dim,
+            "a transition's observations have {} and {} values, the buffer's {}",
+            t.s.len(),
+            t.s2.len(),
+            self.obs_dim
+        );
+        let obs_dim = self.obs_dim;
         let i = self.next;
         let put = |v: &mut Vec<T>, width: usize, x: &[f64]| {
             if v.len() < (i + 1) * width {
@@ -115,10 +136,10 @@ impl<T: Float> Replay<T> {
                 }
             }
         };
-        put(&mut self.s, OBS_DIM, t.s);
+        put(&mut self.s, obs_dim, t.s);
         put(&mut self.a, ACT_DIM, t.a);
         put(&mut self.r, 1, &[t.r]);
-        put(&mut self.s2, OBS_DIM, t.s2);
+        put(&mut self.s2, obs_dim, t.s2);
         put(&mut self.term, 1, &[f64::from(u8::from(t.terminated))]);
         put(&mut self.trunc, 1, &[f64::from(u8::from(t.truncated))]);
         put(&mut self.lambda, 1, &[t.lambda]);
@@ -151,10 +172,10 @@ impl<T: Float> Replay<T> {
                 dst[j * width..(j + 1) * width].copy_from_slice(&src[i * width..(i + 1) * width]);
             }
         };
-        copy(batch.s.as_mut_slice(), &self.s, OBS_DIM);
+        copy(batch.s.as_mut_slice(), &self.s, self.obs_dim);
         copy(batch.a.as_mut_slice(), &self.a, ACT_DIM);
         copy(batch.r.as_mut_slice(), &self.r, 1);
-        copy(batch.s2.as_mut_slice(), &self.s2, OBS_DIM);
+        copy(batch.s2.as_mut_slice(), &self.s2, self.obs_dim);
         copy(batch.terminated.as_mut_slice(), &self.term, 1);
         copy(batch.lambda.as_mut_slice(), &self.lambda, 1);
         copy(batch.a_w.as_mut_slice(), &self.a_w, ACT_DIM);
@@ -189,7 +210,8 @@ impl<T: Float> Replay<T> {
             &self.a_w,
         ];
         for ((name, width), v) in FIELDS.iter().zip(fields) {
-            set.insert(&format!("replay.{name}"), &[self.len, *width], v)?;
+            let width = if *width == 0 { self.obs_dim } else { *width };
+            set.insert(&format!("replay.{name}"), &[self.len, width], v)?;
         }
         set.insert(&format!("replay.{}", "integ"), &[self.len, 3], &self.integ)?;
         set.set_meta("replay.capacity", self.capacity.to_string());
@@ -222,15 +244,20 @@ impl<T: Float> Replay<T> {
                 set.origin()
             )));
         }
+        let obs_dim = set
+            .shape("replay.s")
+            .and_then(|s| s.get(1).copied())
+            .ok_or_else(|| Error::Model(format!("{}: no replay.s tensor", set.origin())))?;
         let get = |name: &str, width: usize| set.get::<T>(&format!("replay.{name}"), &[len, width]);
         Ok(Replay {
             capacity: cap,
             len,
             next,
-            s: get("s", OBS_DIM)?,
+            obs_dim,
+            s: get("s", obs_dim)?,
             a: get("a", ACT_DIM)?,
             r: get("r", 1)?,
-            s2: get("s2", OBS_DIM)?,
+            s2: get("s2", obs_dim)?,
             term: get("terminated", 1)?,
             trunc: get("truncated", 1)?,
             lambda: get("lambda", 1)?,
@@ -244,6 +271,7 @@ impl<T: Float> Replay<T> {
 mod tests {
     use super::*;
     use crate::seeding;
+    use crate::task::OBS_DIM;
 
     fn push<T: Float>(r: &mut Replay<T>, k: usize, terminated: bool, truncated: bool) {
         let s = [k as f64; OBS_DIM];

@@ -5,14 +5,18 @@
 //! clip((1 - lambda) clip(mu(s) + n) + lambda a_W(s), -1, 1), and that executed action is what
 //! replay stores. Learning is DDPG's, plus two optional terms: behaviour cloning towards the
 //! watcher (weighted by the stored lambda) and online fine-tuning of the watcher's gain net.
-//! From the withdrawal step on (or after an early withdrawal), WAC is DDPG exactly.
+//! From the withdrawal step on (or after an early withdrawal), WAC is DDPG exactly: the
+//! watcher is not run, and with `wac.bc_after_withdrawal = "off"` (the default) the
+//! behaviour-cloning term stops too, although transitions stored before the withdrawal still
+//! carry lambda > 0 ("stored" keeps the term on them, the behaviour before this option).
 //!
 //! Touches [`crate::rl::learner`], [`crate::rl::watcher`], [`crate::rl::schedule`] and
 //! [`crate::rl::replay`].
 
-use crate::config::{Algo, Config};
+use crate::config::{Algo, BcAfterWithdrawal, Config};
 use crate::error::Result;
 use crate::nn::{Real, TensorSet};
+use crate::observation::sensor;
 use crate::pid::Integrators;
 use crate::rl::ac::BcTerm;
 use crate::rl::learner::{Decision, EpisodeState, LearnStats, Learner, Shared};
@@ -20,7 +24,6 @@ use crate::rl::replay::Replay;
 use crate::rl::schedule::Schedule;
 use crate::rl::watcher::Watcher;
 use crate::seeding::Rng;
-use crate::task::Obs;
 
 /// The WAC learner.
 #[derive(Clone, Debug)]
@@ -29,6 +32,7 @@ pub struct Wac {
     watcher: Watcher,
     schedule: Schedule,
     bc_weight: f64,
+    bc_after: BcAfterWithdrawal,
     finetune: bool,
     withdrawn: bool,
 }
@@ -42,6 +46,7 @@ impl Wac {
             watcher: Watcher::new(config, rng),
             schedule: Schedule::new(&config.wac, config.task.episode_steps),
             bc_weight: config.wac.bc_weight,
+            bc_after: config.wac.bc_after_withdrawal,
             finetune: config.wac.finetune,
             withdrawn: false,
         })
@@ -68,7 +73,7 @@ impl Learner for Wac {
         self.watcher.reset();
     }
 
-    fn act(&mut self, obs: &Obs, t: usize, k: u64, rng: &mut Rng) -> Decision {
+    fn act(&mut self, obs: &[f64], t: usize, k: u64, rng: &mut Rng) -> Decision {
         // ALGO: actor behaviour = clip(mu(s) + n, -1, 1), as DDPG
         let a_act = self.s.behaviour(obs, k, rng);
         // WAC: formula 12, lambda(k, t) = lambda0 g(k) h(t); withdrawn means never evaluated
@@ -81,7 +86,8 @@ impl Learner for Wac {
             return Decision::actor(a_act);
         }
         // WAC: blend with the watcher; the executed (blended) action is what replay stores
-        let w = self.watcher.act(obs);
+        // (the watcher reads the 16 sensor values every network observation starts with)
+        let w = self.watcher.act(&sensor(obs));
         let action = std::array::from_fn(|i| {
             ((1.0 - lambda) * a_act[i] + lambda * w.action[i]).clamp(-1.0, 1.0)
         });
@@ -102,8 +108,10 @@ impl Learner for Wac {
         s.ac.td_target(&s.batch, s.gamma, true, &mut s.y);
         // ALGO: critic regression to y, then the actor through the updated critic
         let critic_loss = s.ac.critic_step(&s.batch, &s.y);
-        // WAC (optional): + bc_weight mean[lambda |mu(s) - a_W|^2], with the stored lambda
-        let bc = (self.bc_weight > 0.0).then_some(BcTerm {
+        // WAC (optional): + bc_weight mean[lambda |mu(s) - a_W|^2], with the stored lambda,
+        // while the watcher watches (after the withdrawal only with bc_after_withdrawal = stored)
+        let bc_on = watching || self.bc_after == BcAfterWithdrawal::Stored;
+        let bc = (self.bc_weight > 0.0 && bc_on).then_some(BcTerm {
             weight: self.bc_weight,
         });
         let actor_loss = s.ac.actor_step(&s.batch, bc);
@@ -172,7 +180,7 @@ mod tests {
     use crate::rl::ddpg::Ddpg;
     use crate::rl::learner::testing::{collect, config};
     use crate::seeding;
-    use crate::task::HoverTask;
+    use crate::task::{HoverTask, Obs};
 
     fn wac(extra: &[&str]) -> (Config, Wac) {
         let c = config("wac", extra);
@@ -257,6 +265,36 @@ mod tests {
         assert!(b.lambda.iter().any(|l| *l > 0.0), "the watcher acted");
         assert!(stats.bc_loss > 0.0);
         assert!((stats.actor_loss - (-stats.mean_q_pi + stats.bc_loss)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn after_the_withdrawal_the_bc_term_is_off_unless_stored() {
+        // Transitions collected while the watcher acted (lambda > 0), then learning at a step
+        // past the withdrawal: "off" learns exactly as DDPG, "stored" keeps the term.
+        let (c, mut off) = wac(&["wac.withdraw_step=400"]);
+        let replay = collect(&mut off, &c, 300);
+        let mut ddpg = Ddpg::new(&c, &mut seeding::stream(0, "init")).unwrap();
+        let (mut ro, mut rd) = (seeding::stream(0, "learn"), seeding::stream(0, "learn"));
+        let before = off.learn(&replay, 300, &mut ro.clone()).update;
+        assert!(before.bc_loss > 0.0, "before the withdrawal the term acts");
+        let (_, mut off) = wac(&["wac.withdraw_step=400"]);
+        let after = off.learn(&replay, 400, &mut ro).update;
+        assert_eq!(after.bc_loss, 0.0);
+        assert_eq!(after, ddpg.learn(&replay, 400, &mut rd).update);
+        assert_eq!(off.s.ac.actor, ddpg.shared().ac.actor, "DDPG exactly");
+
+        let (_, mut stored) = wac(&["wac.withdraw_step=400", "wac.bc_after_withdrawal=stored"]);
+        let s = stored
+            .learn(&replay, 400, &mut seeding::stream(0, "learn"))
+            .update;
+        assert!(s.bc_loss > 0.0, "the stored lambdas keep the term");
+        // An early withdrawal counts too.
+        let (_, mut early) = wac(&["wac.withdraw_step=400"]);
+        early.withdraw();
+        let e = early
+            .learn(&replay, 300, &mut seeding::stream(0, "learn"))
+            .update;
+        assert_eq!(e.bc_loss, 0.0);
     }
 
     #[test]

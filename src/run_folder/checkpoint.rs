@@ -99,8 +99,12 @@ pub struct Episode {
     pub lambda_sum: f64,
     /// The simulator state.
     pub sim: SimState,
-    /// The current observation.
+    /// The current network observation.
     pub obs: Vec<f64>,
+    /// The observation builder's state (integrals, previous action; empty in older
+    /// checkpoints: zeros).
+    #[serde(default)]
+    pub builder: Vec<f64>,
 }
 
 /// An evaluation's score, for choosing the best checkpoint.
@@ -363,13 +367,14 @@ pub fn load_policy_and_config(path: &Path) -> Result<(Box<dyn Policy>, Config)> 
 }
 
 /// A trained policy to fly with the flight configuration `flight`: [`load_policy`], refused
-/// unless the flight's `[task]` and `[airframe]` are those the policy was trained with (its
-/// observation and its action map depend on them).
+/// unless the flight's `[task]`, `[airframe]` and `[observation]` are those the policy was
+/// trained with (its observation and its action map depend on them).
 pub fn load_policy_for(path: &Path, flight: &Config) -> Result<Box<dyn Policy>> {
     let (policy, trained) = load_policy_and_config(path)?;
     for (section, same) in [
         ("task", trained.task == flight.task),
         ("airframe", trained.airframe == flight.airframe),
+        ("observation", trained.observation == flight.observation),
     ] {
         if !same {
             return Err(Error::Config(format!(
@@ -410,7 +415,7 @@ mod tests {
     }
 
     #[test]
-    fn a_policy_flies_only_with_the_task_and_airframe_it_was_trained_with() {
+    fn a_policy_flies_only_with_the_task_airframe_and_observation_it_was_trained_with() {
         let tmp = tempfile::tempdir().unwrap();
         let dir = tmp.path().join("ckpt");
         let trained = Config::embedded();
@@ -423,6 +428,7 @@ mod tests {
         for (set, section) in [
             ("airframe.mass=0.6", "[airframe]"),
             ("task.band=0.3", "[task]"),
+            ("observation.layout=extended", "[observation]"),
         ] {
             let mut b = ConfigBuilder::new();
             b.set(set).unwrap();

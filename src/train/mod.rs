@@ -19,6 +19,7 @@
 //! Touches [`crate::rl`] (learners, replay), [`crate::task`], [`crate::eval`] (hover success),
 //! [`crate::run_folder`], [`crate::signals`] and [`crate::seeding`].
 
+pub mod env;
 pub mod progress;
 
 use std::path::{Path, PathBuf};
@@ -30,6 +31,7 @@ use crate::config::{Config, ReplayCheckpoint, Scenario};
 use crate::error::{Error, Result};
 use crate::eval::{self, EvalOptions};
 use crate::nn::{Real, TensorSet};
+use crate::observation::{BuilderState, NetObs};
 use crate::pid::N_ADJUSTABLE;
 use crate::policy::{ActorPolicy, PidPolicy, Policy};
 use crate::rl::learner::{Decision, LearnStats, Learner};
@@ -40,7 +42,8 @@ use crate::run_folder::{EpisodeRow, EvalRow, LearnRow, Logs, RunFolder, Summary,
 use crate::seeding;
 use crate::signals;
 use crate::sim::State;
-use crate::task::{ActionMapper, HoverTask, Obs, Step};
+use crate::task::Step;
+use env::{EnvStep, TrainEnv};
 use progress::{Progress, Snapshot};
 
 /// How `wac train` was asked to run (the rest is in the configuration).
@@ -155,14 +158,13 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
         mut replay,
         episode,
     } = open(config, opts, learner.as_mut())?;
-    let mapper = ActionMapper::for_task(&config.task, &config.airframe);
-    let mut env = HoverTask::new(config);
-    episode_airframe(&mut env, config, st.episodes);
+    let mut env = TrainEnv::new(config);
+    let dim = env.obs_dim();
     let mut ep = match episode {
-        Some(e) => CurrentEpisode::restore(&e, &mut env),
+        Some(e) => CurrentEpisode::restore(&e, &mut env, st.episodes),
         None => {
             learner.begin_episode();
-            CurrentEpisode::start(env.reset(&mut st.rng_kick))
+            CurrentEpisode::start(env.reset(&mut st.rng_kick, st.episodes))
         }
     };
     // Warm-up counts from the start of the buffer we have (a resume without replay refills).
@@ -201,7 +203,7 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
         let d: Decision = if t.random_warmup && k < learn_from {
             Decision::actor(std::array::from_fn(|_| st.rng_act.random_range(-1.0..=1.0)))
         } else {
-            learner.act(&ep.obs, ep.t, k, &mut st.rng_act)
+            learner.act(&ep.obs[..dim], ep.t, k, &mut st.rng_act)
         };
         win.decided(timer);
         if d.action.iter().any(|a| !a.is_finite()) {
@@ -209,20 +211,22 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
             return Err(diverged(&run, "the actor's action is not finite", &at));
         }
 
-        // ALGO: step the task with the executed action, store the transition
-        let step = env.step(&mapper.volts(&d.action))?;
+        // ALGO: step the task with the executed action, store the transition (the learner's
+        // reward: the task's plus any [train.shaping] terms)
+        let es = env.step(&d.action)?;
+        let step = es.step;
         replay.push(&Transition {
-            s: &ep.obs,
+            s: &ep.obs[..dim],
             a: &d.action,
-            r: t.reward_scale * step.reward,
-            s2: &step.obs,
+            r: t.reward_scale * es.shaped_reward,
+            s2: &es.obs[..dim],
             terminated: step.terminated,
             truncated: step.truncated,
             lambda: d.lambda,
             a_w: &d.a_w,
             integ: d.integ,
         });
-        ep.advance(&step, d.lambda);
+        ep.advance(&es, d.lambda);
         win.stepped(&d);
         st.global_step += 1;
 
@@ -257,8 +261,7 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
             snap.episodes = st.episodes;
             snap.last_return = row.ret;
             learner.begin_episode();
-            episode_airframe(&mut env, config, st.episodes);
-            ep = CurrentEpisode::start(env.reset(&mut st.rng_kick));
+            ep = CurrentEpisode::start(env.reset(&mut st.rng_kick, st.episodes));
         }
 
         // BOOKKEEPING: learn.csv every LEARN_EVERY steps, timing.csv every TIMING_EVERY
@@ -409,8 +412,8 @@ fn open(config: &Config, opts: &TrainOptions, learner: &mut dyn Learner) -> Resu
 /// The training episode in progress.
 #[derive(Clone, Debug)]
 struct CurrentEpisode {
-    /// The current observation.
-    obs: Obs,
+    /// The current network observation.
+    obs: NetObs,
     /// Steps taken.
     t: usize,
     /// Return so far.
@@ -421,7 +424,7 @@ struct CurrentEpisode {
 
 impl CurrentEpisode {
     /// A new episode from its first observation.
-    fn start(obs: Obs) -> Self {
+    fn start(obs: NetObs) -> Self {
         CurrentEpisode {
             obs,
             t: 0,
@@ -430,9 +433,11 @@ impl CurrentEpisode {
         }
     }
 
-    /// The episode of a checkpoint, with the simulator put back where it was.
-    fn restore(e: &checkpoint::Episode, env: &mut HoverTask) -> Self {
-        env.restore(State::from(&e.sim), e.t);
+    /// The episode of a checkpoint (training episode number `index`), with the simulator and
+    /// the observation builder put back where they were.
+    fn restore(e: &checkpoint::Episode, env: &mut TrainEnv, index: u64) -> Self {
+        env.task.restore(State::from(&e.sim), e.t);
+        env.resume(index, BuilderState::from_slice(&e.builder));
         CurrentEpisode {
             obs: std::array::from_fn(|i| e.obs.get(i).copied().unwrap_or(0.0)),
             t: e.t,
@@ -442,10 +447,10 @@ impl CurrentEpisode {
     }
 
     /// One step taken with blend weight `lambda`.
-    fn advance(&mut self, step: &Step, lambda: f64) {
-        self.obs = step.obs;
+    fn advance(&mut self, es: &EnvStep, lambda: f64) {
+        self.obs = es.obs;
         self.t += 1;
-        self.ret += step.reward;
+        self.ret += es.step.reward;
         self.lambda_sum += lambda;
     }
 
@@ -464,13 +469,14 @@ impl CurrentEpisode {
     }
 
     /// As a checkpoint keeps it.
-    fn saved(&self, env: &HoverTask) -> checkpoint::Episode {
+    fn saved(&self, env: &TrainEnv) -> checkpoint::Episode {
         checkpoint::Episode {
             t: self.t,
             ret: self.ret,
             lambda_sum: self.lambda_sum,
-            sim: (&env.quad.state).into(),
-            obs: self.obs.to_vec(),
+            sim: (&env.task.quad.state).into(),
+            obs: self.obs[..env.obs_dim()].to_vec(),
+            builder: env.builder_state().to_vec(),
         }
     }
 }
@@ -637,7 +643,7 @@ struct Capture<'a> {
     learner: &'a dyn Learner,
     replay: &'a Replay<Real>,
     episode: &'a CurrentEpisode,
-    env: &'a HoverTask,
+    env: &'a TrainEnv,
 }
 
 impl<'a> Capture<'a> {
@@ -645,7 +651,7 @@ impl<'a> Capture<'a> {
         learner: &'a dyn Learner,
         replay: &'a Replay<Real>,
         episode: &'a CurrentEpisode,
-        env: &'a HoverTask,
+        env: &'a TrainEnv,
     ) -> Self {
         Capture {
             learner,
@@ -722,22 +728,6 @@ fn summary(
         final_eval,
         interrupted,
         stopped_early,
-    }
-}
-
-/// Give `env` the airframe of training episode `index`: the configured one, or under
-/// `train.perturb` a perturbation of it drawn from (seed, "perturb", index), so a resume
-/// re-draws the same vehicle.
-fn episode_airframe(env: &mut HoverTask, config: &Config, index: u64) {
-    let t = &config.train;
-    if t.perturb[1] > 0.0 {
-        let seed = seeding::derive(t.seed, "perturb", index);
-        let a = crate::perturb::perturb_airframe(
-            &config.airframe,
-            t.perturb,
-            &mut seeding::stream(seed, "perturb"),
-        );
-        env.quad.consts = crate::sim::Consts::new(&a);
     }
 }
 
