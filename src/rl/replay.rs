@@ -16,19 +16,19 @@ use crate::error::{Error, Result};
 use crate::nn::{Float, TensorSet};
 use crate::rl::ac::Minibatch;
 use crate::seeding::Rng;
-use crate::task::{ACT_DIM, Action, OBS_DIM, Obs};
+use crate::task::{ACT_DIM, Action};
 
 /// One transition, as pushed by the training loop.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Transition<'a> {
-    /// Observation before the step.
-    pub s: &'a Obs,
+    /// Network observation before the step.
+    pub s: &'a [f64],
     /// The action executed (normalised), i.e. after any blend.
     pub a: &'a Action,
     /// The scaled reward.
     pub r: f64,
-    /// Observation after the step.
-    pub s2: &'a Obs,
+    /// Network observation after the step (as long as `s`).
+    pub s2: &'a [f64],
     /// The step ended the episode in a crash.
     pub terminated: bool,
     /// The step reached the time limit.
@@ -49,6 +49,8 @@ pub struct Replay<T> {
     next: usize,
     /// Transitions pushed so far (the next one is number `pushed`).
     pushed: u64,
+    /// Values per observation (set by the first push, or by the segments it is rebuilt from).
+    obs_dim: usize,
     s: Vec<T>,
     a: Vec<T>,
     r: Vec<T>,
@@ -60,11 +62,12 @@ pub struct Replay<T> {
     integ: Vec<f64>,
 }
 
+/// The stored fields and their widths (0: the observation's, `obs_dim`).
 const FIELDS: [(&str, usize); 8] = [
-    ("s", OBS_DIM),
+    ("s", 0),
     ("a", ACT_DIM),
     ("r", 1),
-    ("s2", OBS_DIM),
+    ("s2", 0),
     ("terminated", 1),
     ("truncated", 1),
     ("lambda", 1),
@@ -79,6 +82,7 @@ impl<T: Float> Replay<T> {
             len: 0,
             next: 0,
             pushed: 0,
+            obs_dim: 0,
             s: Vec::new(),
             a: Vec::new(),
             r: Vec::new(),
@@ -106,8 +110,30 @@ impl<T: Float> Replay<T> {
         self.capacity
     }
 
-    /// Store a transition, overwriting the oldest once full.
+    /// Values per stored observation (0 before the first push).
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// The width of field `width` of [`FIELDS`] (0: the observation's).
+    fn width(&self, width: usize) -> usize {
+        if width == 0 { self.obs_dim } else { width }
+    }
+
+    /// Store a transition, overwriting the oldest once full. Every transition of a buffer has
+    /// observations of the same length (the first push sets it).
     pub fn push(&mut self, t: &Transition<'_>) {
+        if self.len == 0 && self.next == 0 {
+            self.obs_dim = t.s.len();
+        }
+        assert!(
+            t.s.len() == self.obs_dim && t.s2.len() == self.obs_dim,
+            "a transition's observations have {} and {} values, the buffer's {}",
+            t.s.len(),
+            t.s2.len(),
+            self.obs_dim
+        );
+        let obs_dim = self.obs_dim;
         let i = self.next;
         let put = |v: &mut Vec<T>, width: usize, x: &[f64]| {
             if v.len() < (i + 1) * width {
@@ -118,10 +144,10 @@ impl<T: Float> Replay<T> {
                 }
             }
         };
-        put(&mut self.s, OBS_DIM, t.s);
+        put(&mut self.s, obs_dim, t.s);
         put(&mut self.a, ACT_DIM, t.a);
         put(&mut self.r, 1, &[t.r]);
-        put(&mut self.s2, OBS_DIM, t.s2);
+        put(&mut self.s2, obs_dim, t.s2);
         put(&mut self.term, 1, &[f64::from(u8::from(t.terminated))]);
         put(&mut self.trunc, 1, &[f64::from(u8::from(t.truncated))]);
         put(&mut self.lambda, 1, &[t.lambda]);
@@ -155,10 +181,10 @@ impl<T: Float> Replay<T> {
                 dst[j * width..(j + 1) * width].copy_from_slice(&src[i * width..(i + 1) * width]);
             }
         };
-        copy(batch.s.as_mut_slice(), &self.s, OBS_DIM);
+        copy(batch.s.as_mut_slice(), &self.s, self.obs_dim);
         copy(batch.a.as_mut_slice(), &self.a, ACT_DIM);
         copy(batch.r.as_mut_slice(), &self.r, 1);
-        copy(batch.s2.as_mut_slice(), &self.s2, OBS_DIM);
+        copy(batch.s2.as_mut_slice(), &self.s2, self.obs_dim);
         copy(batch.terminated.as_mut_slice(), &self.term, 1);
         copy(batch.lambda.as_mut_slice(), &self.lambda, 1);
         copy(batch.a_w.as_mut_slice(), &self.a_w, ACT_DIM);
@@ -205,7 +231,8 @@ impl<T: Float> Replay<T> {
         };
         let mut set = TensorSet::new();
         for ((name, width), v) in FIELDS.iter().zip(self.fields()) {
-            set.insert(&format!("replay.{name}"), &[n, *width], &rows(v, *width))?;
+            let width = self.width(*width);
+            set.insert(&format!("replay.{name}"), &[n, width], &rows(v, width))?;
         }
         let mut integ = Vec::with_capacity(n * 3);
         for &k in &slots {
@@ -246,7 +273,16 @@ impl<T: Float> Replay<T> {
         r.len = len;
         r.pushed = pushed;
         r.next = (pushed % cap) as usize;
-        for ((_, width), v) in FIELDS.iter().zip(r.fields_mut()) {
+        // The observation width: that of the segments holding transitions (all alike), 0 for
+        // an empty buffer.
+        r.obs_dim = segments
+            .iter()
+            .filter_map(|set| set.shape("replay.s"))
+            .find(|shape| shape.first().is_some_and(|&n| n > 0))
+            .and_then(|shape| shape.get(1).copied())
+            .unwrap_or(0);
+        let widths = FIELDS.map(|(_, w)| r.width(w));
+        for (width, v) in widths.iter().zip(r.fields_mut()) {
             v.resize(len * width, T::zero());
         }
         r.integ.resize(len * 3, 0.0);
@@ -261,8 +297,8 @@ impl<T: Float> Replay<T> {
             }
             let n = (to - from) as usize;
             let skip = (at - from) as usize;
-            for ((name, width), v) in FIELDS.iter().zip(r.fields_mut()) {
-                let src = set.get::<T>(&format!("replay.{name}"), &[n, *width])?;
+            for (((name, _), width), v) in FIELDS.iter().zip(widths).zip(r.fields_mut()) {
+                let src = set.get::<T>(&format!("replay.{name}"), &[n, width])?;
                 for j in skip..n {
                     let k = ((from + j as u64) % cap) as usize;
                     v[k * width..(k + 1) * width].copy_from_slice(&src[j * width..(j + 1) * width]);
@@ -314,6 +350,7 @@ impl<T: Float> Replay<T> {
 mod tests {
     use super::*;
     use crate::seeding;
+    use crate::task::OBS_DIM;
 
     fn push<T: Float>(r: &mut Replay<T>, k: usize, terminated: bool, truncated: bool) {
         let s = [k as f64; OBS_DIM];
