@@ -376,7 +376,7 @@ impl SitlConfig {
         ] {
             v.check(
                 key,
-                ms,
+                super::validate::num(ms),
                 ms.is_finite() && (0.0..=MAX_MS as f64).contains(&ms),
                 format!("must be in [0, {MAX_MS}] ms"),
             );

@@ -22,6 +22,16 @@ pub fn is_name(s: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
 }
 
+/// A number as a message shows it: `1e308`, not its 309 digits.
+pub fn num(x: f64) -> String {
+    let a = x.abs();
+    if x.is_finite() && x != 0.0 && !(1e-4..1e15).contains(&a) {
+        format!("{x:e}")
+    } else {
+        x.to_string()
+    }
+}
+
 /// Collects validation problems, each naming its origin, key and value.
 pub struct Validator<'a> {
     origins: &'a BTreeMap<String, String>,
@@ -41,6 +51,8 @@ impl<'a> Validator<'a> {
     pub fn check(&mut self, key: &str, value: impl Display, ok: bool, allowed: impl Display) {
         if !ok {
             let origin = self.origin(key).to_string();
+            // A value from a file can be long (a list, a string): quote its start.
+            let value = crate::error::quoted(&value.to_string());
             self.problems
                 .push(format!("{origin}: {key} = {value}: {allowed}"));
         }
@@ -75,31 +87,41 @@ impl<'a> Validator<'a> {
     }
     /// Require a finite value > 0.
     pub fn positive(&mut self, key: &str, x: f64) {
-        self.check(key, x, x.is_finite() && x > 0.0, "must be finite and > 0");
+        self.check(
+            key,
+            num(x),
+            x.is_finite() && x > 0.0,
+            "must be finite and > 0",
+        );
     }
     /// Require a finite value >= 0.
     pub fn nonneg(&mut self, key: &str, x: f64) {
-        self.check(key, x, x.is_finite() && x >= 0.0, "must be finite and >= 0");
+        self.check(
+            key,
+            num(x),
+            x.is_finite() && x >= 0.0,
+            "must be finite and >= 0",
+        );
     }
     /// Require a learning rate: finite, > 0 and at most [`MAX_LEARNING_RATE`] (a larger step
     /// diverges on the first updates; the paper's rates are 1e-4 to 1e-3).
     pub fn learning_rate(&mut self, key: &str, x: f64) {
         self.check(
             key,
-            x,
+            num(x),
             x.is_finite() && x > 0.0 && x <= MAX_LEARNING_RATE,
             format!("must be a learning rate in (0, {MAX_LEARNING_RATE}]"),
         );
     }
     /// Require a finite value.
     pub fn finite(&mut self, key: &str, x: f64) {
-        self.check(key, x, x.is_finite(), "must be finite");
+        self.check(key, num(x), x.is_finite(), "must be finite");
     }
     /// Require `lo <= x <= hi`.
     pub fn range(&mut self, key: &str, x: f64, lo: f64, hi: f64) {
         self.check(
             key,
-            x,
+            num(x),
             x >= lo && x <= hi,
             format!("must be in [{lo}, {hi}]"),
         );
@@ -140,6 +162,7 @@ mod tests {
                         && e.contains("must be a learning rate in (0, 1]"),
                     "{key}={v}: {e}"
                 );
+                assert!(e.len() < 200, "{e}");
             }
         }
         let mut b = ConfigBuilder::new();
