@@ -129,11 +129,16 @@ pub fn loopback(config: &Config) -> Result<(Config, Link, Link)> {
 /// a few seconds after the ENGAGE (about `engage_after_s * pace` on the vehicle's clock), so
 /// that the report shows the controller recover from it. `None` when the configuration
 /// already places a gust (`sitl.gust_at_s >= 0`) or the window is too short to show one.
-/// The push is the configured `[sitl]` gust (`gust_force_n` for `gust_s`).
+/// The push is the configured `[sitl]` gust (`gust_force_n` for `gust_s`). Not on the PX4
+/// link (`--link px4`) yet: how its loop copes with the push is not measured (on the loaded
+/// machine of issue 14 that demo landed with and without it, main's binary too).
 pub fn default_push_at(config: &Config, opts: &DemoOptions) -> Option<f64> {
     let window_s = opts.window_s.unwrap_or(config.sitl.report_duration_s);
     let after_engage = (0.2 * window_s).min(3.0);
-    if config.sitl.gust_at_s >= 0.0 || window_s < (2.0 * config.sitl.gust_s + 1.0).max(4.0) {
+    if config.fly.link == LinkKind::Px4
+        || config.sitl.gust_at_s >= 0.0
+        || window_s < (2.0 * config.sitl.gust_s + 1.0).max(4.0)
+    {
         return None;
     }
     Some(opts.engage_after_s * opts.pace + after_engage)
