@@ -249,7 +249,7 @@ impl FlightReport {
             ),
             (
                 format!(
-                    "horizontal hold, within {} m (after {} s)",
+                    "horizontal hold {} m (after {} s)",
                     crate::eval::metrics::HOLD_RADIUS,
                     f(self.rule.settle_steps as f64 * self.dt)
                 ),
