@@ -4,7 +4,10 @@
 //! job `f(i)` for every part `i` in `0..threads` (part 0 on the caller) and returns when all
 //! parts are done. Workers wait for the next job by spinning briefly (an update is a few dozen
 //! jobs of a few microseconds each, too short for a sleep and wake-up), then yielding, then
-//! sleeping on a condition variable, so an idle pool costs nothing.
+//! sleeping on a condition variable, so an idle pool costs nothing. Each part is claimed once
+//! per job; after its own part the caller claims and runs every part no worker has started, so
+//! on an oversubscribed machine (a worker not scheduled) a job costs what it costs on one
+//! thread instead of waiting for the worker.
 //!
 //! The network kernels (`nn::kernels`) split their work so that every output element is
 //! computed by the same instructions in the same order whatever the split: the GEMMs of the
@@ -34,10 +37,13 @@ type Job = *const (dyn Fn(usize) + Sync);
 struct Inner {
     /// Incremented once per job; workers run the job whose number they have not run yet.
     generation: AtomicU64,
-    /// The current job (written by the caller before `generation` moves, read by workers after).
+    /// The current job (written by the caller before `generation` moves, read by workers after
+    /// they claimed a part of it).
     job: UnsafeCell<Option<Job>>,
-    /// Workers finished with the current job.
-    done: AtomicUsize,
+    /// Per part, the last generation whose part was claimed (by its worker or by the caller).
+    claims: Vec<AtomicU64>,
+    /// Parts of the current job finished (part 0 not counted).
+    finished: AtomicUsize,
     /// A worker's part panicked.
     panicked: AtomicBool,
     /// Workers asleep (or about to be) on `wake`.
@@ -47,9 +53,20 @@ struct Inner {
     stop: AtomicBool,
 }
 
-// SAFETY: `job` is written only by the thread that holds `Pool::busy`, while no worker reads it
-// (before the generation moves and after every worker reported done); workers read it only in
-// between. Everything else is atomics, a mutex and a condvar.
+impl Inner {
+    /// Claim part `p` of job `g`; true if this caller now owns it.
+    fn claim(&self, p: usize, g: u64) -> bool {
+        let c = self.claims[p].load(Ordering::Acquire);
+        c < g
+            && self.claims[p]
+                .compare_exchange(c, g, Ordering::AcqRel, Ordering::Acquire)
+                .is_ok()
+    }
+}
+
+// SAFETY: `job` is written only by the thread that holds `Pool::busy`, while no part of the
+// previous job is unfinished; a worker reads it only after claiming a part of the current job,
+// which cannot finish before that part does. Everything else is atomics, a mutex and a condvar.
 unsafe impl Sync for Inner {}
 unsafe impl Send for Inner {}
 
@@ -74,7 +91,8 @@ impl Pool {
         let inner = Arc::new(Inner {
             generation: AtomicU64::new(0),
             job: UnsafeCell::new(None),
-            done: AtomicUsize::new(0),
+            claims: (0..threads).map(|_| AtomicU64::new(0)).collect(),
+            finished: AtomicUsize::new(0),
             panicked: AtomicBool::new(false),
             sleepers: AtomicUsize::new(0),
             lock: Mutex::new(()),
@@ -120,22 +138,33 @@ impl Pool {
             }
         };
         let inner = &*self.inner;
-        // SAFETY: the lifetime is erased only for the duration of this call: every worker has
-        // reported done before `run` returns (also when `f` panics here, below), and none reads
-        // the pointer after that until the next job is published.
+        // SAFETY: the lifetime is erased only for the duration of this call: `run` returns only
+        // when every part has finished (also when `f` panics here, below), and a worker reads
+        // the pointer only after claiming a part of this job.
         let job: Job = unsafe { std::mem::transmute::<&(dyn Fn(usize) + Sync), Job>(f) };
-        // SAFETY: no worker reads `job` now (all finished the previous job; see `Inner`).
+        // SAFETY: no part of the previous job is unfinished, so no worker reads `job` now.
         unsafe { *inner.job.get() = Some(job) };
-        inner.done.store(0, Ordering::Relaxed);
-        inner.generation.fetch_add(1, Ordering::SeqCst);
+        inner.finished.store(0, Ordering::Relaxed);
+        let g = inner.generation.fetch_add(1, Ordering::SeqCst) + 1;
         if inner.sleepers.load(Ordering::SeqCst) > 0 {
             let _l = inner.lock.lock().unwrap_or_else(|p| p.into_inner());
             inner.wake.notify_all();
         }
-        let mine = catch_unwind(AssertUnwindSafe(|| f(0)));
+        let mut mine = catch_unwind(AssertUnwindSafe(|| f(0)));
+        // Parts no worker has claimed yet (a busy machine: the worker is not running) are done
+        // here: the result is the same whoever runs a part.
+        for p in 1..self.threads {
+            if inner.claim(p, g) {
+                let r = catch_unwind(AssertUnwindSafe(|| f(p)));
+                if mine.is_ok() {
+                    mine = r;
+                }
+                inner.finished.fetch_add(1, Ordering::Release);
+            }
+        }
         let want = self.threads - 1;
         let mut spins = 0u32;
-        while inner.done.load(Ordering::Acquire) < want {
+        while inner.finished.load(Ordering::Acquire) < want {
             if spins < SPINS {
                 spins += 1;
                 std::hint::spin_loop();
@@ -226,20 +255,22 @@ fn worker(inner: &Inner, part: usize) {
         if inner.stop.load(Ordering::SeqCst) {
             return;
         }
-        // SAFETY: the job was published before the generation moved (SeqCst/Acquire above) and
-        // stays valid until this worker reports done.
+        if !inner.claim(part, seen) {
+            continue; // the caller ran this part already (or a newer job is out)
+        }
+        // SAFETY: the job of generation `seen` was published before the generation moved, and
+        // it stays valid until this claimed part reports finished.
         if let Some(job) = unsafe { *inner.job.get() } {
-            // SAFETY: see `Pool::run`: the closure outlives every worker's use of it.
+            // SAFETY: see `Pool::run`: the closure outlives every claimed part.
             let f = unsafe { &*job };
             if catch_unwind(AssertUnwindSafe(|| f(part))).is_err() {
                 inner.panicked.store(true, Ordering::Relaxed);
             }
         }
-        inner.done.fetch_add(1, Ordering::Release);
+        inner.finished.fetch_add(1, Ordering::Release);
     }
 }
 
-/// The process's pool; null until [`set_threads`] (then [`serial`] is used).
 static GLOBAL: AtomicPtr<Pool> = AtomicPtr::new(std::ptr::null_mut());
 
 /// Size the process's pool (`--threads`) and return its number of threads. Call it before
