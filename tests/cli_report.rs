@@ -1,13 +1,7 @@
 //! `wac report` through the binary.
 
-use std::process::Command;
-
-fn wac(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_wac"))
-        .args(args)
-        .output()
-        .expect("the wac binary runs")
-}
+mod common;
+use common::{ok, wac};
 
 #[test]
 fn report_summarises_a_run_folder() {
@@ -33,12 +27,7 @@ fn report_summarises_a_run_folder() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let stdout = ok(&o);
     let row = stdout.lines().nth(2).unwrap();
     assert!(
         row.starts_with("ddpg-s2-test") && row.contains("1000"),
@@ -63,5 +52,29 @@ fn report_summarises_a_run_folder() {
     assert!(
         err.contains("not a run folder") && err.trim_end().lines().count() == 1,
         "{err}"
+    );
+}
+
+#[test]
+fn a_huge_csv_cell_is_not_echoed_whole_in_the_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("r");
+    std::fs::create_dir_all(&run).unwrap();
+    let cell = "x".repeat(5_000_000);
+    std::fs::write(
+        run.join("episodes.csv"),
+        format!(
+            "episode,global_step,return,length,terminated,truncated,mean_lambda,wall_seconds\n\
+             0,{cell},-300,120,1,0,0,0.5\n"
+        ),
+    )
+    .unwrap();
+    let o = wac(&["report", run.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(stderr.len() < 1000, "{} bytes of error", stderr.len());
+    assert!(
+        stderr.contains("episodes.csv:2") && stderr.contains("(5000000 bytes)"),
+        "{stderr}"
     );
 }

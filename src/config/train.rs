@@ -35,19 +35,20 @@ impl std::fmt::Display for Algo {
     }
 }
 
-/// When a checkpoint carries the replay buffer (needed to resume exactly).
+/// Which checkpoints log the replay buffer (append the transitions since the last logged
+/// checkpoint to `checkpoints/replay/`), so that a resume from them is exact.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ReplayCheckpoint {
-    /// On an interruption and at the end of the run (periodic checkpoints stay small).
+    /// Only on an interruption and at the end: a resume after SIGKILL refills from empty.
     Exit,
-    /// With every checkpoint.
+    /// Every checkpoint (the default): a resume is exact after any crash.
     Always,
     /// Never: a resume refills the buffer from empty.
     Never,
 }
 
-/// The training loop and the learner's hyperparameters (method.md section 7).
+/// The training loop and the learner's hyperparameters (docs/method.md §7).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
@@ -103,11 +104,28 @@ pub struct TrainConfig {
     /// parameter by 1 +- U(lo, hi) (`crate::perturb`; [0, 0]: off). The watcher, the action map
     /// and the evaluations keep the nominal airframe.
     pub perturb: [f64; 2],
+    /// Learner-side reward shaping (`[train.shaping]`): added to the task's reward before
+    /// `reward_scale`, for what replay stores only; the task's reward (and every report) is
+    /// unchanged.
+    pub shaping: ShapingConfig,
+}
+
+/// Learner-side reward shaping terms, per step (all 0: the task's reward exactly).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShapingConfig {
+    /// Weight of -|p_xy|, the horizontal distance from the target, per metre.
+    pub horizontal: f64,
+    /// Weight of -|a_t - a_(t-1)|^2, the squared change of the normalised action (from an
+    /// episode's second step on).
+    pub action_rate: f64,
 }
 
 impl TrainConfig {
     pub(super) fn validate(&self, v: &mut Validator) {
         super::eval::check_perturb(v, "train.perturb", self.perturb);
+        v.nonneg("train.shaping.horizontal", self.shaping.horizontal);
+        v.nonneg("train.shaping.action_rate", self.shaping.action_rate);
         v.check(
             "train.steps",
             self.steps,
@@ -142,8 +160,8 @@ impl TrainConfig {
             self.tau > 0.0 && self.tau <= 1.0,
             "must be in (0, 1]",
         );
-        v.positive("train.actor_lr", self.actor_lr);
-        v.positive("train.critic_lr", self.critic_lr);
+        v.learning_rate("train.actor_lr", self.actor_lr);
+        v.learning_rate("train.critic_lr", self.critic_lr);
         v.positive("train.reward_scale", self.reward_scale);
         v.check(
             "train.update_every",

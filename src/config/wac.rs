@@ -16,7 +16,18 @@ pub enum Decay {
     Exponential,
 }
 
-/// The watcher and its blend (method.md section 5). Used only by `algo = "wac"`.
+/// What the behaviour-cloning term does once the watcher is withdrawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BcAfterWithdrawal {
+    /// Off: from the withdrawal on WAC learns as DDPG exactly.
+    Off,
+    /// Kept on the stored transitions: those collected before the withdrawal carry their
+    /// lambda > 0 and keep pulling the actor towards the watcher until they leave the buffer.
+    Stored,
+}
+
+/// The watcher and its blend (docs/method.md §5). Used only by `algo = "wac"`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WacConfig {
@@ -42,6 +53,8 @@ pub struct WacConfig {
     pub finetune_lr: f64,
     /// Weight of the behaviour-cloning term lambda |mu(s) - a_W|^2 in the actor loss (0: off).
     pub bc_weight: f64,
+    /// The behaviour-cloning term after the withdrawal: "off" (DDPG exactly) or "stored".
+    pub bc_after_withdrawal: BcAfterWithdrawal,
 }
 
 impl WacConfig {
@@ -60,7 +73,7 @@ impl WacConfig {
             self.multiplier_range >= 0.0 && self.multiplier_range < 1.0,
             "must be in [0, 1) so every gain stays positive",
         );
-        v.positive("wac.finetune_lr", self.finetune_lr);
+        v.learning_rate("wac.finetune_lr", self.finetune_lr);
         v.nonneg("wac.bc_weight", self.bc_weight);
     }
 }

@@ -28,11 +28,9 @@
 //! DIR/logs/<run>.stdout, DIR/logs/<run>.stderr
 //! DIR/summary.md, DIR/summary.json, DIR/figures/*.svg
 //! ```
-//!
-//! Touches the file system, child processes and signals ([`crate::signals`]), [`crate::config`]
-//! and, through [`summary`], the evaluation and the plots.
 
 pub mod curves;
+pub mod quality;
 mod render;
 pub mod stats;
 pub mod summary;
@@ -507,6 +505,13 @@ fn execute(
             eprintln!("warning: {w}");
         }
     }
+    if config.experiment.quality.enabled && !interrupted {
+        let dirs: Vec<PathBuf> = specs
+            .iter()
+            .map(|s| dir.join("runs").join(&s.name))
+            .collect();
+        quality::write(config, &dirs, dir, opts.quiet)?;
+    }
     if interrupted {
         say(&format!(
             "partial summary written; continue with `wac experiment --resume {}`",
@@ -615,6 +620,9 @@ pub fn merge(
         if !opts.quiet {
             eprintln!("warning: {w}");
         }
+    }
+    if config.experiment.quality.enabled {
+        quality::write(&config, &found, &dir, opts.quiet)?;
     }
     Ok(ExperimentOutcome {
         dir,

@@ -12,7 +12,6 @@
 //! output element is computed by the same instructions in the same order whatever the split
 //! (matrixmultiply sums every element over k in order, in one accumulator, wherever its tile
 //! lies), so the results are bit-identical for every thread count.
-//! Touches [`crate::nn::float`] and [`crate::nn::pool`] only.
 
 use crate::nn::Activation;
 use crate::nn::float::Float;

@@ -1,8 +1,6 @@
 //! The rows of the run folder's CSV files: `episodes.csv` ([`EpisodeRow`]), `evals.csv`
 //! ([`EvalRow`]), `learn.csv` ([`LearnRow`]) and `timing.csv` ([`TimingRow`]). Each names its
 //! columns once and writes and reads them (see [`super::csv`]).
-//!
-//! Touches [`crate::pid`] (the names of the gain multipliers in `learn.csv`).
 
 use serde::{Deserialize, Serialize};
 
@@ -50,7 +48,6 @@ impl Row for EpisodeRow {
         req("mean_lambda"),
         req("wall_seconds"),
     ];
-    const STEP_COLUMN: &'static str = "global_step";
 
     fn write(&self, w: &mut RowWriter) {
         w.int(self.episode);
@@ -123,7 +120,6 @@ impl Row for EvalRow {
         opt("hover_success"),
         opt("wall_seconds"),
     ];
-    const STEP_COLUMN: &'static str = "global_step";
 
     fn write(&self, w: &mut RowWriter) {
         w.int(self.global_step);
@@ -207,7 +203,6 @@ impl Row for LearnRow {
         req("m_kp_xy"),
         req("m_kd_xy"),
     ];
-    const STEP_COLUMN: &'static str = "global_step";
 
     fn write(&self, w: &mut RowWriter) {
         w.int(self.global_step);
@@ -287,7 +282,6 @@ impl Row for TimingRow {
         opt("decision_mean_us"),
         opt("steps_per_second"),
     ];
-    const STEP_COLUMN: &'static str = "steps";
 
     fn write(&self, w: &mut RowWriter) {
         w.int(self.steps);
