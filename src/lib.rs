@@ -12,8 +12,10 @@
 //!   [`config`] (every parameter, embedded defaults, validation), [`perturb`] (seeded airframe
 //!   perturbations);
 //! * physics: [`sim`] (the quadrotor, f64, sub-stepped, both motor models);
-//! * task: [`task`] (the hover task: observation, reward, termination, action map), [`frames`]
-//!   (the flight protocol's frames to the simulator's, motor order, the flight observation);
+//! * task: [`task`] (the hover task: observation, reward, termination, action map),
+//!   [`observation`] (what the networks see: the observation layouts and their one builder,
+//!   the same in training and in flight), [`frames`] (the flight protocol's frames to the
+//!   simulator's, motor order, the flight observation);
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`nn`] (hand-written
 //!   networks, Adam, weights on disk, inference), [`policy`] (what flies: an actor or the PID);
 //! * learning: [`rl`] (replay, noise, the blend schedule, the watcher, the actor-critic update

@@ -17,8 +17,6 @@
 //! (the heading frame, yaw dropped out, exactly the PID's errors), each clamped to
 //! +-`observation.integral_max`; they include the current observation's error (integrate, then
 //! act, as the PID). The previous action is zero at an episode start.
-//!
-//! Touches [`crate::task`] (the sensor observation) and [`crate::config`].
 
 use crate::config::{Config, ObsLayout};
 use crate::task::{ACT_DIM, Action, OBS_DIM, OBS_HEIGHT, OBS_PITCH, OBS_ROLL, Obs};

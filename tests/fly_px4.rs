@@ -13,8 +13,16 @@ use common::{text, wac};
 fn px4_demo_hovers_the_pid_20_s_at_2_m_and_the_log_reads_back() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
+    // A DDS domain and namespace of this run's own: another PX4 demo on the machine (a second
+    // checkout's tests) would otherwise be heard on loopback and trip the failsafes.
+    let domain = format!("px4.domain_id={}", 200 + std::process::id() % 30);
+    let namespace = format!("px4.namespace=\"demo{}\"", std::process::id());
     let o = wac(&[
         "demo",
+        "--set",
+        &domain,
+        "--set",
+        &namespace,
         "--link",
         "px4",
         "--duration",

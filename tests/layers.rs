@@ -1,7 +1,8 @@
 //! The module map of `src/lib.rs` and the README's layout table stay true.
 //!
 //! * `src/lib.rs` lists the modules bottom to top; every `crate::NAME` path in the code of
-//!   `src/` (comments left out) must name a module listed before the one it is in.
+//!   `src/` (comments and `#[cfg(test)]` items left out: a unit test may drive its module
+//!   through higher ones) must name a module listed before the one it is in.
 //! * Every `pub mod` of `src/lib.rs` is in that list exactly once, and in the first column of
 //!   the README's layout table; every module named there exists.
 //! * No module doc says what it "Touches": those lines went stale, and the map above replaced
@@ -119,6 +120,47 @@ fn module_of(rel: &Path) -> String {
     first.trim_end_matches(".rs").to_string()
 }
 
+/// `text` with every `#[cfg(test)]` item blanked out (its lines kept, so line numbers hold):
+/// from the attribute to the brace that closes the item's first `{`.
+fn without_test_items(text: &str) -> String {
+    let mut out = text.to_string();
+    let mut from = 0;
+    while let Some(at) = out[from..].find("#[cfg(test)]").map(|i| i + from) {
+        let Some(open) = out[at..].find('{').map(|i| i + at) else {
+            break;
+        };
+        let mut depth = 0usize;
+        let mut end = out.len();
+        for (i, c) in out[open..].char_indices() {
+            match c {
+                '{' => depth += 1,
+                '}' => {
+                    depth -= 1;
+                    if depth == 0 {
+                        end = open + i + 1;
+                        break;
+                    }
+                }
+                _ => {}
+            }
+        }
+        // Same byte length (a multi-byte character becomes as many spaces).
+        let blank: String = out[at..end]
+            .chars()
+            .map(|c| {
+                if c == '\n' {
+                    "\n".to_string()
+                } else {
+                    " ".repeat(c.len_utf8())
+                }
+            })
+            .collect();
+        out.replace_range(at..end, &blank);
+        from = end;
+    }
+    out
+}
+
 /// Problems with the imports of `files` ((path, module, text)) against `order`; a path to a
 /// re-export of the crate root (`crate::Result`) counts as a path to its module.
 fn import_problems(
@@ -177,7 +219,8 @@ fn source_files() -> Vec<(String, String, String)> {
             if rel == Path::new("lib.rs") || rel == Path::new("main.rs") {
                 return None;
             }
-            Some((rel.display().to_string(), module_of(&rel), read(&p)))
+            let text = without_test_items(&read(&p));
+            Some((rel.display().to_string(), module_of(&rel), text))
         })
         .collect()
 }
@@ -289,6 +332,15 @@ fn the_checks_catch_a_wrong_map() {
     let p = import_problems(&order, &reexports, &unknown);
     assert!(
         p.len() == 1 && p[0].contains("crate::zz is not in the map"),
+        "{p:?}"
+    );
+    // A unit test may reach up; the code after it may not.
+    let t = "use crate::a;\n#[cfg(test)]\nmod tests {\n    fn f() { if x { crate::c::g() } }\n}\nfn h() { crate::c::k() }\n";
+    let stripped = without_test_items(t);
+    assert_eq!(stripped.lines().count(), t.lines().count());
+    let p = import_problems(&order, &reexports, &[file("b.rs", "b", &stripped)]);
+    assert!(
+        p.len() == 1 && p[0].contains("b.rs:6: b imports c"),
         "{p:?}"
     );
     assert_eq!(module_of(Path::new("rl/ac.rs")), "rl");

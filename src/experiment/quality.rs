@@ -9,9 +9,6 @@
 //! per group and model: seeds, crashes, hover success, time in band, horizontal hold, mean
 //! and max |deviation| per axis, pitch/roll, effort; then the issue-10 goals of the final
 //! policies against the PID).
-//!
-//! Touches [`crate::eval`] (the episodes and metrics), [`crate::run_folder`] (checkpoints)
-//! and [`crate::policy`].
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -11,8 +11,6 @@
 //! r + r_shape, r_shape = -horizontal |p_xy| - action_rate |a_t - a_(t-1)|^2, with p_xy the
 //! world horizontal displacement from the target after the step and the rate term from an
 //! episode's second step on.
-//!
-//! Touches [`crate::task`], [`crate::observation`], [`crate::perturb`] and [`crate::seeding`].
 
 use crate::config::{Config, ShapingConfig};
 use crate::error::Result;
