@@ -125,53 +125,27 @@ impl EvalOptions {
 /// `wac eval --set network.activation=relu` says it had no effect).
 pub fn ignored_keys(config: &Config, trained: &Config) -> Vec<&'static str> {
     let d = Config::embedded();
-    let (n, t, dn) = (&config.network, &trained.network, &d.network);
     let mut keys = Vec::new();
-    let mut check = |key, set: bool, differs: bool| {
-        if set && differs {
-            keys.push(key);
-        }
-    };
-    check(
-        "network.actor_hidden",
-        n.actor_hidden != dn.actor_hidden,
-        n.actor_hidden != t.actor_hidden,
-    );
-    check(
-        "network.critic_state",
-        n.critic_state != dn.critic_state,
-        n.critic_state != t.critic_state,
-    );
-    check(
-        "network.critic_action",
-        n.critic_action != dn.critic_action,
-        n.critic_action != t.critic_action,
-    );
-    check(
-        "network.critic_joint",
-        n.critic_joint != dn.critic_joint,
-        n.critic_joint != t.critic_joint,
-    );
-    check(
-        "network.activation",
-        n.activation != dn.activation,
-        n.activation != t.activation,
-    );
-    check(
-        "network.watcher_hidden",
-        n.watcher_hidden != dn.watcher_hidden,
-        n.watcher_hidden != t.watcher_hidden,
-    );
-    let (k, tk, dk) = (&config.task, &trained.task, &d.task);
-    check(
-        "task.action_map",
-        k.action_map != dk.action_map,
-        k.action_map != tk.action_map,
-    );
-    check(
-        "task.action_span",
-        k.action_span != dk.action_span,
-        k.action_span != tk.action_span,
+    // A key counts when this evaluation set it away from the default and the policy was
+    // trained with another value.
+    macro_rules! check {
+        ($($section:ident . $key:ident),* $(,)?) => {$(
+            if config.$section.$key != d.$section.$key
+                && config.$section.$key != trained.$section.$key
+            {
+                keys.push(concat!(stringify!($section), ".", stringify!($key)));
+            }
+        )*};
+    }
+    check!(
+        network.actor_hidden,
+        network.critic_state,
+        network.critic_action,
+        network.critic_joint,
+        network.activation,
+        network.watcher_hidden,
+        task.action_map,
+        task.action_span,
     );
     keys
 }
