@@ -6,6 +6,8 @@
 use std::path::Path;
 use std::process::Command;
 
+mod common;
+
 use wac::config::{Config, ConfigBuilder};
 use wac::train::{self, TrainOptions};
 
@@ -33,17 +35,7 @@ fn tiny(algo: &str, steps: u64, extra: &[&str]) -> Config {
     b.build().unwrap()
 }
 
-fn run(config: &Config, dir: &Path) -> train::TrainOutcome {
-    train::train(
-        config,
-        &TrainOptions {
-            out: Some(dir.to_path_buf()),
-            quiet: true,
-            ..TrainOptions::default()
-        },
-    )
-    .unwrap()
-}
+use common::train_quietly as run;
 
 /// Every tensor of the run's latest checkpoint, as bits.
 fn weights(dir: &Path) -> Vec<(String, Vec<u32>)> {

@@ -6,6 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod common;
+
 use wac::config::{Config, ConfigBuilder};
 use wac::train::{self, TrainOptions};
 
@@ -49,17 +51,7 @@ fn same_weights(a: &Path, b: &Path) -> bool {
     })
 }
 
-fn run(config: &Config, dir: &Path) -> train::TrainOutcome {
-    train::train(
-        config,
-        &TrainOptions {
-            out: Some(dir.to_path_buf()),
-            quiet: true,
-            ..TrainOptions::default()
-        },
-    )
-    .unwrap()
-}
+use common::train_quietly as run;
 
 fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     let text = std::fs::read_to_string(path).unwrap();

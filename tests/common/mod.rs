@@ -32,3 +32,19 @@ pub fn text(o: &Output) -> String {
         String::from_utf8_lossy(&o.stderr)
     )
 }
+
+/// Train `config` in this process (the library's loop), quietly, into the run folder `dir`.
+pub fn train_quietly(
+    config: &wac::config::Config,
+    dir: &std::path::Path,
+) -> wac::train::TrainOutcome {
+    wac::train::train(
+        config,
+        &wac::train::TrainOptions {
+            out: Some(dir.to_path_buf()),
+            quiet: true,
+            ..wac::train::TrainOptions::default()
+        },
+    )
+    .unwrap()
+}
