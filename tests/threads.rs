@@ -49,14 +49,7 @@ fn weights(dir: &Path) -> Vec<(String, Vec<u32>)> {
         .collect()
 }
 
-/// The file without its last column (wall-clock time, which no seed can fix).
-fn without_wall_column(path: &Path) -> String {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .map(|l| l.rsplit_once(',').map_or(l, |(a, _)| a).to_string() + "\n")
-        .collect()
-}
+use common::without_wall_column;
 
 /// Updates the loop makes: `per_round` at every global step g (after the step) with
 /// g >= learning_starts and g a multiple of `every`.

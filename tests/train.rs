@@ -63,14 +63,7 @@ fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     (header, rows)
 }
 
-/// The file without its last column (wall-clock time, which no seed can fix).
-fn without_wall_column(path: &Path) -> String {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .map(|l| l.rsplit_once(',').map_or(l, |(a, _)| a).to_string() + "\n")
-        .collect()
-}
+use common::without_wall_column;
 
 #[test]
 fn smoke_every_algorithm() {

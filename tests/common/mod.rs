@@ -48,3 +48,12 @@ pub fn train_quietly(
     )
     .unwrap()
 }
+
+/// The file without its last column (wall-clock time, which no seed can fix).
+pub fn without_wall_column(path: &std::path::Path) -> String {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').map_or(l, |(a, _)| a).to_string() + "\n")
+        .collect()
+}
