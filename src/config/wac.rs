@@ -55,6 +55,10 @@ pub struct WacConfig {
     pub bc_weight: f64,
     /// The behaviour-cloning term after the withdrawal: "off" (DDPG exactly) or "stored".
     pub bc_after_withdrawal: BcAfterWithdrawal,
+    /// The teacher that stays: each sample's behaviour-cloning weight is max(lambda, bc_floor),
+    /// and with bc_floor > 0 the watcher keeps computing (never executing) its action for every
+    /// step, after the withdrawal too, so every stored transition carries a_W (0: off).
+    pub bc_floor: f64,
 }
 
 impl WacConfig {
@@ -75,5 +79,6 @@ impl WacConfig {
         );
         v.learning_rate("wac.finetune_lr", self.finetune_lr);
         v.nonneg("wac.bc_weight", self.bc_weight);
+        v.range("wac.bc_floor", self.bc_floor, 0.0, 1.0);
     }
 }

@@ -70,11 +70,14 @@ impl<T: Float> Minibatch<T> {
 }
 
 /// The optional behaviour-cloning term of the actor loss (docs/method.md §5.5):
-/// `weight * mean_i[lambda_i |mu(s_i) - a_W,i|^2]`, using the batch's `lambda` and `a_w`.
+/// `weight * mean_i[max(lambda_i, floor) |mu(s_i) - a_W,i|^2]`, using the batch's `lambda`
+/// and `a_w`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BcTerm {
     /// beta_bc (0 turns the term off).
     pub weight: f64,
+    /// Least per-sample weight (`wac.bc_floor`; 0: the stored lambda alone).
+    pub floor: f64,
 }
 
 /// What one whole update reports.
@@ -295,9 +298,14 @@ impl<T: Float> ActorCritic<T> {
                 "BC term: lambda or a_w has the wrong shape"
             );
             let scale = T::of_f64(2.0 * bc.weight * inv_n);
+            let floor = T::of_f64(bc.floor);
             let mut sum = 0.0;
             for j in 0..n {
-                let lam = batch.lambda[j];
+                let lam = if batch.lambda[j] < floor {
+                    floor
+                } else {
+                    batch.lambda[j]
+                };
                 for c in 0..mu.nrows() {
                     let d = mu[(c, j)] - batch.a_w[(c, j)];
                     sum += (lam * d * d).as_f64();

@@ -10,6 +10,9 @@
 //! watcher is not run, and with `wac.bc_after_withdrawal = "off"` (the default) the
 //! behaviour-cloning term stops too, although transitions stored before the withdrawal still
 //! carry lambda > 0 ("stored" keeps the term on them, the behaviour before this option).
+//! `wac.bc_floor > 0` is the exception, the teacher that stays: the watcher keeps computing
+//! its action at every step (it never acts once lambda is 0) and each sample's
+//! behaviour-cloning weight is max(lambda, bc_floor), before and after the withdrawal.
 
 use crate::config::{Algo, BcAfterWithdrawal, Config};
 use crate::error::Result;
@@ -31,6 +34,7 @@ pub struct Wac {
     schedule: Schedule,
     bc_weight: f64,
     bc_after: BcAfterWithdrawal,
+    bc_floor: f64,
     finetune: bool,
     withdrawn: bool,
 }
@@ -45,6 +49,7 @@ impl Wac {
             schedule: Schedule::new(&config.wac, config.task.episode_steps),
             bc_weight: config.wac.bc_weight,
             bc_after: config.wac.bc_after_withdrawal,
+            bc_floor: config.wac.bc_floor,
             finetune: config.wac.finetune,
             withdrawn: false,
         })
@@ -80,11 +85,12 @@ impl Learner for Wac {
         } else {
             0.0
         };
-        if lambda <= 0.0 {
+        if lambda <= 0.0 && self.bc_floor <= 0.0 {
             return Decision::actor(a_act);
         }
         // WAC: blend with the watcher; the executed (blended) action is what replay stores
-        // (the watcher reads the 16 sensor values every network observation starts with)
+        // (the watcher reads the 16 sensor values every network observation starts with).
+        // With bc_floor > 0 the watcher also runs at lambda = 0: a teacher, never executed.
         let w = self.watcher.act(&sensor(obs));
         let action = std::array::from_fn(|i| {
             ((1.0 - lambda) * a_act[i] + lambda * w.action[i]).clamp(-1.0, 1.0)
@@ -94,7 +100,8 @@ impl Learner for Wac {
             lambda,
             a_w: w.action,
             integ: w.integ_before.to_array(),
-            multipliers: Some(w.multipliers),
+            // the multipliers of a watcher that acted (a teacher at lambda = 0 did not)
+            multipliers: (lambda > 0.0).then_some(w.multipliers),
         }
     }
 
@@ -107,10 +114,12 @@ impl Learner for Wac {
         // ALGO: critic regression to y, then the actor through the updated critic
         let critic_loss = s.ac.critic_step(&s.batch, &s.y);
         // WAC (optional): + bc_weight mean[lambda |mu(s) - a_W|^2], with the stored lambda,
-        // while the watcher watches (after the withdrawal only with bc_after_withdrawal = stored)
-        let bc_on = watching || self.bc_after == BcAfterWithdrawal::Stored;
+        // while the watcher watches (after the withdrawal only with bc_after_withdrawal = stored
+        // or a floor: each sample's weight is then max(lambda, bc_floor))
+        let bc_on = watching || self.bc_after == BcAfterWithdrawal::Stored || self.bc_floor > 0.0;
         let bc = (self.bc_weight > 0.0 && bc_on).then_some(BcTerm {
             weight: self.bc_weight,
+            floor: self.bc_floor,
         });
         // ALGO: every `actor_every` critic updates (TD3's delay; 1: always): the actor, then
         // the soft target update t <- tau online + (1 - tau) t
@@ -298,6 +307,74 @@ mod tests {
             .learn(&replay, 300, &mut seeding::stream(0, "learn"))
             .update;
         assert_eq!(e.bc_loss, 0.0);
+    }
+
+    #[test]
+    fn a_bc_floor_keeps_the_teacher_after_the_withdrawal() {
+        // Past the withdrawal with bc_floor = 0.3: the watcher computes a_W for every step but
+        // the executed action is the actor's, and the term weighs each sample by
+        // max(lambda, 0.3), here 0.3 (lambda = 0): hand-computed from the batch.
+        let (c, mut w) = wac(&["wac.withdraw_step=100", "wac.bc_floor=0.3"]);
+        let obs = start(&c);
+        w.begin_episode();
+        let mut twin = w.clone();
+        let mut rng = seeding::stream(0, "act");
+        let mut twin_rng = rng.clone();
+        let d = w.act(&obs, 5, 200, &mut rng);
+        let a_act = twin.s.behaviour(&obs, 200, &mut twin_rng);
+        assert_eq!((d.lambda, d.multipliers), (0.0, None));
+        assert_eq!(
+            d.action, a_act,
+            "the teacher never acts after the withdrawal"
+        );
+        assert_eq!(
+            d.a_w,
+            twin.watcher.act(&obs).action,
+            "but its action is stored"
+        );
+        assert_ne!(d.a_w, [0.0; 4], "it runs");
+
+        // An early withdrawal, then transitions collected with the teacher running.
+        let (_, mut w) = wac(&["wac.bc_floor=0.3"]);
+        w.withdraw();
+        let replay = collect(&mut w, &c, 300);
+        let before = w.clone();
+        let stats = w
+            .learn(&replay, 300, &mut seeding::stream(0, "learn"))
+            .update;
+        let b = &w.s.batch;
+        assert!(
+            b.lambda.iter().all(|l| *l == 0.0),
+            "collected after the withdrawal"
+        );
+        assert!(
+            b.a_w.iter().any(|a| *a != 0.0),
+            "the teacher's actions are stored"
+        );
+        let actor = &before.s.ac.actor;
+        let mut tape = actor.tape(b.len());
+        let mu = actor.forward(&b.s, &mut tape);
+        let mut want = 0.0;
+        for j in 0..b.len() {
+            for i in 0..mu.nrows() {
+                let e = f64::from(mu[(i, j)] - b.a_w[(i, j)]);
+                want += 0.3 * e * e;
+            }
+        }
+        want *= c.wac.bc_weight / b.len() as f64;
+        assert!(want > 0.0);
+        assert!(
+            (stats.bc_loss - want).abs() < 1e-5 * want,
+            "{} vs {want}",
+            stats.bc_loss
+        );
+        // bc_floor = 0 with the same data: off after the withdrawal, as before.
+        let (_, mut off) = wac(&[]);
+        off.withdraw();
+        let stats = off
+            .learn(&replay, 300, &mut seeding::stream(0, "learn"))
+            .update;
+        assert_eq!(stats.bc_loss, 0.0);
     }
 
     #[test]
