@@ -108,6 +108,18 @@ pub struct TrainConfig {
     /// `reward_scale`, for what replay stores only; the task's reward (and every report) is
     /// unchanged.
     pub shaping: ShapingConfig,
+    /// Per-episode training disturbances (`[train.randomize]`).
+    pub randomize: RandomizeConfig,
+}
+
+/// Per-episode training disturbances: each training episode flies one of `scenarios`, the
+/// `wac eval` scenarios with the parameters of their `[eval.*]` tables, drawn uniformly from
+/// (seed, "randomize", episode index) (empty: every episode nominal, off).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RandomizeConfig {
+    /// The scenarios drawn from, each equally likely (list one twice to weigh it double).
+    pub scenarios: Vec<super::Scenario>,
 }
 
 /// Learner-side reward shaping terms, per step (all 0: the task's reward exactly).
