@@ -407,3 +407,32 @@ fn a_full_tmpfs_leaves_no_leftovers_and_the_run_resumes_once_there_is_room() {
     resume_to_end(&dir, "after the disk filled");
     assert_same_run(&want, &dir, "after a full tmpfs");
 }
+
+/// A run of every learner-side option that adds state (the extended observation's integrals
+/// and previous action, the teacher that stays, a randomized scenario's noise stream) ended
+/// and then extended with `--resume --steps` is the run trained straight to the end. (Found
+/// by the degradation check of issue 10: a run of the extended layout could not be resumed.)
+#[test]
+fn a_run_of_the_extended_layout_with_randomized_scenarios_resumes_exactly() {
+    let extra = [
+        "observation.layout=extended",
+        "task.action_map=hover",
+        "wac.bc_floor=0.25",
+        "wac.finetune=false", // the gain net's fine-tuning reads 16-value observations only
+        "train.randomize.scenarios=[\"sensor-noise\", \"gust\", \"payload\"]",
+    ];
+    let run = |dir: &Path, resume: bool, steps: &str| {
+        let mut c = train_to(dir, resume, steps);
+        for s in extra.iter().filter(|_| !resume) {
+            c.args(["--set", s]);
+        }
+        let out = output(&mut c);
+        assert!(out.status.success(), "{}", common::text(&out));
+    };
+    let root = tempfile::tempdir().unwrap();
+    let (want, got) = (root.path().join("straight"), root.path().join("extended"));
+    run(&want, false, STEPS);
+    run(&got, false, "700");
+    run(&got, true, STEPS);
+    assert_same_run(&want, &got, "ended at 700, extended to 1200");
+}

@@ -748,7 +748,7 @@ pub fn check_state(
     if e.t >= config.task.episode_steps
         || !finite(e.ret)
         || !(0.0..=e.t as f64 + 1e-9).contains(&e.lambda_sum)
-        || e.obs.len() != crate::task::OBS_DIM
+        || e.obs.len() != crate::observation::layout_dim(config.observation.layout)
         || !e.obs.iter().all(|x| x.is_finite())
         || !sim_finite
     {
