@@ -70,11 +70,12 @@ pub const AIRFRAMES: [(&str, &str); 2] = [
 ];
 
 /// The presets of `configs/`, embedded: `--config NAME` uses one when no file NAME exists.
-pub const PRESETS: [(&str, &str); 4] = [
+pub const PRESETS: [(&str, &str); 5] = [
     ("wac", DEFAULT_TOML),
     ("ddpg", include_str!("../../configs/ddpg.toml")),
     ("qac", include_str!("../../configs/qac.toml")),
     ("paper", include_str!("../../configs/paper.toml")),
+    ("teacher", include_str!("../../configs/teacher.toml")),
 ];
 
 /// The text of preset `name`, a configuration or an airframe preset (also accepts
@@ -191,5 +192,39 @@ mod tests {
         let mut b = ConfigBuilder::new();
         b.overlay_str(&text, "round trip").unwrap();
         assert_eq!(b.build().unwrap(), c);
+    }
+
+    #[test]
+    fn every_preset_is_valid_and_teacher_is_the_benchmarked_set_up() {
+        for (name, text) in PRESETS {
+            let mut b = ConfigBuilder::new();
+            b.overlay_str(text, name).unwrap();
+            b.build().unwrap_or_else(|e| panic!("preset {name}: {e}"));
+        }
+        // `--config teacher` trains what configs/experiments/quality.toml benchmarks as its
+        // "teacher" ablation (the numbers of EXPERIMENTS.md), key for key.
+        let mut preset = ConfigBuilder::new();
+        preset
+            .overlay_str(preset_text("teacher"), "teacher")
+            .unwrap();
+        let quality = include_str!("../../configs/experiments/quality.toml");
+        let mut bench = ConfigBuilder::new();
+        bench.overlay_str(quality, "quality.toml").unwrap();
+        let e = bench.build().unwrap().experiment;
+        let teacher = e.ablation.iter().find(|a| a.name == "teacher").unwrap();
+        for s in &teacher.set {
+            bench.set(s).unwrap();
+        }
+        let (p, b) = (preset.build().unwrap(), bench.build().unwrap());
+        assert_eq!(p.task, b.task);
+        assert_eq!(p.observation, b.observation);
+        assert_eq!(p.wac, b.wac);
+        assert_eq!(p.train.shaping, b.train.shaping);
+        assert_eq!(p.network, b.network);
+        assert_ne!(p.wac, Config::embedded().wac, "not the default");
+    }
+
+    fn preset_text(name: &str) -> &'static str {
+        preset(name).unwrap()
     }
 }
