@@ -81,12 +81,20 @@ impl<T: Float> Adam<T> {
             params.len() == self.m.len() && grads.len() == self.m.len(),
             "Adam: parameter count changed"
         );
+        let consts = self.begin_step();
+        adam_update(params, grads, &mut self.m, &mut self.v, consts);
+    }
+
+    /// Count one step and return its constants, for callers that apply the step themselves in
+    /// parts ([`crate::nn::kernels::adam_serial`] on disjoint ranges, with [`Adam::moments_mut`]):
+    /// the same numbers as [`Adam::step`].
+    pub(crate) fn begin_step(&mut self) -> AdamStep<T> {
         self.step += 1;
         let c = self.config;
         let k = self.step.min(i32::MAX as u64) as i32;
         let bc1 = 1.0 - c.beta1.powi(k);
         let bc2 = 1.0 - c.beta2.powi(k);
-        let consts = AdamStep {
+        AdamStep {
             one_minus_beta1: T::of_f64(1.0 - c.beta1),
             beta2: T::of_f64(c.beta2),
             one_minus_beta2: T::of_f64(1.0 - c.beta2),
@@ -94,8 +102,12 @@ impl<T: Float> Adam<T> {
             inv_bc2_sqrt: T::of_f64(1.0 / bc2.sqrt()),
             eps: T::of_f64(c.eps),
             weight_decay: T::of_f64(c.weight_decay),
-        };
-        adam_update(params, grads, &mut self.m, &mut self.v, consts);
+        }
+    }
+
+    /// The first and second moments, mutable (see [`Adam::begin_step`]).
+    pub(crate) fn moments_mut(&mut self) -> (&mut [T], &mut [T]) {
+        (&mut self.m, &mut self.v)
     }
 
     /// Write the moments as `{prefix}.exp_avg.{slot}` and `{prefix}.exp_avg_sq.{slot}` in the

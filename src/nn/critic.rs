@@ -12,15 +12,20 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::nn::adam::Adam;
 use crate::nn::float::Float;
 use crate::nn::kernels::{
-    Dense, DenseSlot, Mat, MatMut, act_derivative, activate, dense_backward, dense_forward, gemm,
+    Dense, DenseSlot, Mat, MatMut, ParamBufs, act_derivative, act_derivative_serial, activate,
+    activate_serial, col_block, dense_backward, dense_backward_cols, dense_forward,
+    dense_forward_serial, gemm, gemm_serial, grad_adam_rows, parts_for, run_parts,
 };
 use crate::nn::mlp::fill_uniform;
 use crate::nn::network::Network;
+use crate::nn::pool::{SendPtr, part_range};
 use crate::nn::store::TensorSlot;
 use crate::nn::{Activation, OutputInit};
 use crate::seeding::Rng;
+use std::ops::Range;
 
 /// The critic's architecture.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -93,13 +98,16 @@ pub struct CriticTape<T> {
     dh: DMatrix<T>,
     dj: DMatrix<T>,
     dq: DMatrix<T>,
+    /// Where the six buffers are (h, j, q, dh, dj, dq), for the parts of one pool job; set by
+    /// [`Critic::prepare`].
+    ptrs: [SendPtr<T>; 6],
 }
 
 impl<T: Float> CriticTape<T> {
     /// A tape for `spec` and batch size `n`.
     pub fn new(spec: &CriticSpec, n: usize) -> Self {
         let hw = spec.state_width + spec.action_width;
-        CriticTape {
+        let mut t = CriticTape {
             n,
             h: DMatrix::zeros(hw, n),
             j: DMatrix::zeros(spec.joint_width, n),
@@ -107,7 +115,42 @@ impl<T: Float> CriticTape<T> {
             dh: DMatrix::zeros(hw, n),
             dj: DMatrix::zeros(spec.joint_width, n),
             dq: DMatrix::zeros(1, n),
-        }
+            ptrs: [SendPtr(std::ptr::null_mut()); 6],
+        };
+        t.refresh();
+        t
+    }
+
+    fn refresh(&mut self) {
+        self.ptrs = [
+            SendPtr(self.h.as_mut_ptr()),
+            SendPtr(self.j.as_mut_ptr()),
+            SendPtr(self.q.as_mut_ptr()),
+            SendPtr(self.dh.as_mut_ptr()),
+            SendPtr(self.dj.as_mut_ptr()),
+            SendPtr(self.dq.as_mut_ptr()),
+        ];
+    }
+
+    /// Columns `r` of Q (1 x r.len()), mutable.
+    ///
+    /// # Safety
+    /// As [`Critic::forward_cols`]: the tape prepared, `r` within the batch and not
+    /// overlapping the columns of any other view of the tape live at the same time.
+    pub(crate) unsafe fn q_cols<'b>(&self, r: Range<usize>) -> &'b mut [T] {
+        assert!(r.end <= self.n, "q_cols: columns outside the batch");
+        // SAFETY: the caller's guarantee.
+        unsafe { col_block(self.ptrs[2], 1, r) }
+    }
+
+    /// Columns `r` of dL/dQ (where the `backward_cols` methods start), mutable.
+    ///
+    /// # Safety
+    /// As [`CriticTape::q_cols`].
+    pub(crate) unsafe fn dq_cols<'b>(&self, r: Range<usize>) -> &'b mut [T] {
+        assert!(r.end <= self.n, "dq_cols: columns outside the batch");
+        // SAFETY: the caller's guarantee.
+        unsafe { col_block(self.ptrs[5], 1, r) }
     }
 
     fn ensure(&mut self, spec: &CriticSpec, n: usize) {
@@ -270,6 +313,233 @@ impl<T: Float> Critic<T> {
             MatMut::col_major(tape.q.as_mut_slice(), 1, n),
         );
         &tape.q
+    }
+
+    /// Size `tape` for a batch of `n` that the parts of pool jobs then fill column by column
+    /// (the `_cols` methods); call before every such job.
+    pub(crate) fn prepare(&self, tape: &mut CriticTape<T>, n: usize) {
+        tape.ensure(&self.spec, n);
+        tape.refresh();
+    }
+
+    /// The forward pass of batch columns `r` on this thread (`s`, `a`: those columns of the
+    /// inputs); Q of those columns is then in [`CriticTape::q_cols`]. The same numbers as
+    /// [`Critic::forward`].
+    ///
+    /// # Safety
+    /// `tape` was [`Critic::prepare`]d for this critic and the batch and is not otherwise used
+    /// while the job runs; the parts calling `_cols` methods on the same tape at the same time
+    /// have disjoint column ranges inside the batch.
+    pub(crate) unsafe fn forward_cols(
+        &self,
+        s: Mat<'_, T>,
+        a: Mat<'_, T>,
+        tape: &CriticTape<T>,
+        r: Range<usize>,
+    ) {
+        assert!(r.end <= tape.n, "forward_cols: columns outside the batch");
+        let m = r.len();
+        let act = self.spec.activation;
+        let (hw, sw, jw) = (self.joint.inp, self.spec.state_width, self.spec.joint_width);
+        let p = &self.params[..];
+        // SAFETY: columns `r` of the tape's buffers are this part's alone; distinct buffers.
+        let (h, j, q) = unsafe {
+            (
+                col_block(tape.ptrs[0], hw, r.clone()),
+                col_block(tape.ptrs[1], jw, r.clone()),
+                col_block(tape.ptrs[2], 1, r),
+            )
+        };
+        dense_forward_serial(
+            Dense::new(p, self.state, Activation::Identity),
+            s,
+            MatMut::new(h, sw, m, 1, hw),
+        );
+        dense_forward_serial(
+            Dense::new(p, self.action, Activation::Identity),
+            a,
+            MatMut::new(&mut h[sw..], self.spec.action_width, m, 1, hw),
+        );
+        activate_serial(h, act);
+        dense_forward_serial(
+            Dense::new(p, self.joint, act),
+            Mat::col_major(h, hw, m),
+            MatMut::col_major(j, jw, m),
+        );
+        dense_forward_serial(
+            Dense::new(p, self.out, Activation::Identity),
+            Mat::col_major(j, jw, m),
+            MatMut::col_major(q, 1, m),
+        );
+    }
+
+    /// The column-wise part of the backward pass for the parameter gradient, batch columns
+    /// `r`, on this thread, after [`Critic::forward_cols`] of those columns and with dL/dQ in
+    /// [`CriticTape::dq_cols`]: the pre-activation gradients of the joint layer and of both
+    /// branches stay in the tape for [`Critic::grad_step`]. The same numbers as
+    /// [`Critic::backward`] with [`CriticGrads::params`].
+    ///
+    /// # Safety
+    /// As [`Critic::forward_cols`].
+    pub(crate) unsafe fn backward_cols_params(&self, tape: &CriticTape<T>, r: Range<usize>) {
+        // SAFETY: the caller's guarantee.
+        let [h, j, q, dh, dj, dq] = unsafe { self.blocks(tape, r) };
+        let m = q.len();
+        let (hw, jw) = (self.joint.inp, self.spec.joint_width);
+        let p = &self.params[..];
+        dense_backward_cols(
+            p,
+            self.out,
+            Activation::Identity,
+            Mat::col_major(q, 1, m),
+            MatMut::col_major(dq, 1, m),
+            Some(MatMut::col_major(&mut dj[..], jw, m)),
+        );
+        dense_backward_cols(
+            p,
+            self.joint,
+            self.spec.activation,
+            Mat::col_major(j, jw, m),
+            MatMut::col_major(dj, jw, m),
+            Some(MatMut::col_major(&mut dh[..], hw, m)),
+        );
+        act_derivative_serial(dh, h, self.spec.activation);
+    }
+
+    /// dL/da of batch columns `r` into `da` (act_dim x r.len(), column-major) on this thread,
+    /// after [`Critic::forward_cols`] of those columns and with dL/dQ in
+    /// [`CriticTape::dq_cols`]. The same numbers as [`Critic::backward`] with
+    /// [`CriticGrads::action`].
+    ///
+    /// # Safety
+    /// As [`Critic::forward_cols`].
+    pub(crate) unsafe fn backward_cols_action(
+        &self,
+        tape: &CriticTape<T>,
+        r: Range<usize>,
+        da: &mut [T],
+    ) {
+        // SAFETY: the caller's guarantee.
+        let [h, j, q, dh, dj, dq] = unsafe { self.blocks(tape, r) };
+        let m = q.len();
+        let act = self.spec.activation;
+        let (sw, aw, jw) = (
+            self.spec.state_width,
+            self.spec.action_width,
+            self.spec.joint_width,
+        );
+        let hw = sw + aw;
+        let p = &self.params[..];
+        dense_backward_cols(
+            p,
+            self.out,
+            Activation::Identity,
+            Mat::col_major(q, 1, m),
+            MatMut::col_major(dq, 1, m),
+            Some(MatMut::col_major(&mut dj[..], jw, m)),
+        );
+        dense_backward_cols(
+            p,
+            self.joint,
+            act,
+            Mat::col_major(j, jw, m),
+            MatMut::col_major(&mut dj[..], jw, m),
+            None,
+        );
+        // Rows `sw..` of Wj^T dzj: columns `sw..` of the row-major Wj (as `backward`).
+        let wj = Mat::new(&p[self.joint.w + sw..self.joint.b], jw, aw, hw, 1);
+        gemm_serial(
+            T::one(),
+            wj.t(),
+            Mat::col_major(dj, jw, m),
+            T::zero(),
+            MatMut::new(&mut dh[sw..], aw, m, 1, hw),
+        );
+        act_derivative_serial(dh, h, act);
+        dense_backward_cols(
+            p,
+            self.action,
+            Activation::Identity,
+            Mat::new(&h[sw..], aw, m, 1, hw),
+            MatMut::new(&mut dh[sw..], aw, m, 1, hw),
+            Some(MatMut::col_major(da, self.spec.act_dim, m)),
+        );
+    }
+
+    /// Columns `r` of the six tape buffers (h, j, q, dh, dj, dq).
+    ///
+    /// # Safety
+    /// As [`Critic::forward_cols`].
+    unsafe fn blocks<'b>(&self, tape: &CriticTape<T>, r: Range<usize>) -> [&'b mut [T]; 6] {
+        assert!(r.end <= tape.n, "backward_cols: columns outside the batch");
+        let (hw, jw) = (self.joint.inp, self.spec.joint_width);
+        let lds = [hw, jw, 1, hw, jw, 1];
+        // SAFETY: the caller's guarantee; six distinct buffers.
+        std::array::from_fn(|i| unsafe { col_block(tape.ptrs[i], lds[i], r.clone()) })
+    }
+
+    /// After [`Critic::backward_cols_params`] of every column of the batch (`s`, `a`): the
+    /// parameter gradient into `grad` (overwritten) and one step of `opt`, in one pool job
+    /// split by each layer's output rows. The same numbers as [`Critic::backward`] with
+    /// [`CriticGrads::params`], then [`Adam::step`].
+    pub(crate) fn grad_step(
+        &mut self,
+        s: &DMatrix<T>,
+        a: &DMatrix<T>,
+        tape: &CriticTape<T>,
+        grad: &mut [T],
+        opt: &mut Adam<T>,
+    ) {
+        let n = s.ncols();
+        assert!(
+            tape.n == n
+                && a.ncols() == n
+                && grad.len() == self.params.len()
+                && s.nrows() == self.spec.obs_dim
+                && a.nrows() == self.spec.act_dim,
+            "critic grad_step: shapes differ from the forward pass"
+        );
+        let (sw, aw, jw) = (
+            self.spec.state_width,
+            self.spec.action_width,
+            self.spec.joint_width,
+        );
+        let hw = sw + aw;
+        let c = opt.begin_step();
+        let (m, v) = opt.moments_mut();
+        let bufs = ParamBufs::new(&mut self.params, grad, m, v);
+        let dh = tape.dh.as_slice();
+        // (layer, its input, its pre-activation gradient); the output layer's one row goes
+        // to the first part.
+        let layers = [
+            (
+                self.out,
+                Mat::col_major(tape.j.as_slice(), jw, n),
+                Mat::col_major(tape.dq.as_slice(), 1, n),
+            ),
+            (
+                self.joint,
+                Mat::col_major(tape.h.as_slice(), hw, n),
+                Mat::col_major(tape.dj.as_slice(), jw, n),
+            ),
+            (
+                self.state,
+                Mat::col_major(s.as_slice(), s.nrows(), n),
+                Mat::new(dh, sw, n, 1, hw),
+            ),
+            (
+                self.action,
+                Mat::col_major(a.as_slice(), a.nrows(), n),
+                Mat::new(&dh[sw..], aw, n, 1, hw),
+            ),
+        ];
+        let parts = parts_for(n);
+        run_parts(parts, &|part| {
+            for (slot, x, dz) in layers {
+                // SAFETY: each part takes its own rows of every layer.
+                unsafe { grad_adam_rows(&bufs, slot, x, dz, part_range(slot.out, parts, part), c) };
+            }
+        });
     }
 
     /// Backward pass after [`Critic::forward`] on the same `s`, `a`: given `dq` = dL/dQ per

@@ -220,6 +220,153 @@ impl<T> SharedSlice<T> {
     }
 }
 
+/// Columns `r` of a column-major buffer with `ld` rows (leading dimension) behind `ptr`, as one
+/// contiguous mutable slice of `r.len() * ld` elements.
+///
+/// # Safety
+/// `ptr` must point to a live buffer of at least `r.end * ld` elements; the blocks taken at the
+/// same time must not overlap, and no reference to the same elements may be live meanwhile.
+pub(crate) unsafe fn col_block<'b, T>(ptr: SendPtr<T>, ld: usize, r: Range<usize>) -> &'b mut [T] {
+    // SAFETY: in bounds and exclusive by the caller's guarantee.
+    unsafe { std::slice::from_raw_parts_mut(ptr.0.add(r.start * ld), r.len() * ld) }
+}
+
+/// Elements `r` of the buffer behind `ptr`.
+///
+/// # Safety
+/// As [`col_block`]: in bounds, and not overlapping any other live view.
+pub(crate) unsafe fn range_of<'b, T>(ptr: SendPtr<T>, r: Range<usize>) -> &'b mut [T] {
+    // SAFETY: in bounds and exclusive by the caller's guarantee.
+    unsafe { std::slice::from_raw_parts_mut(ptr.0.add(r.start), r.len()) }
+}
+
+/// The weight and bias gradients of output rows `rows` of one dense layer on this thread:
+/// `gw[rows] <- dz[rows] x^T`, `gb[rows] <- sum_j dz[rows, j]` (each element summed over the
+/// whole batch in order, as [`dense_backward`] computes it). `gw` holds those rows of the
+/// row-major weight gradient, `gb` those entries of the bias gradient.
+pub(crate) fn weight_grad_rows<T: Float>(
+    s: DenseSlot,
+    x: Mat<'_, T>,
+    dz: Mat<'_, T>,
+    rows: Range<usize>,
+    gw: &mut [T],
+    gb: &mut [T],
+) {
+    let m = rows.len();
+    if m == 0 {
+        return;
+    }
+    let dzr = dz.rows(rows);
+    gemm_serial(
+        T::one(),
+        dzr,
+        x.t(),
+        T::zero(),
+        MatMut::row_major(&mut gw[..m * s.inp], m, s.inp),
+    );
+    bias_grad(&mut gb[..m], dzr);
+}
+
+/// How many parts a pool job over a batch of `n` columns has: the pool's threads, but at least
+/// [`MIN_PART`] columns a part (1: the job runs on the caller alone).
+pub(crate) fn parts_for(n: usize) -> usize {
+    pool::global().threads().min(n / MIN_PART).max(1)
+}
+
+/// `f(columns)` for each part of a batch of `n` columns (see [`parts_for`]), in parallel.
+pub(crate) fn split_batch(n: usize, f: &(dyn Fn(Range<usize>) + Sync)) {
+    let parts = parts_for(n);
+    run_parts(parts, &|part| f(pool::part_range(n, parts, part)));
+}
+
+/// How many parts an element-wise job over `len` elements has (at least [`MIN_ELEMS`] a part).
+pub(crate) fn soft_update_parts(len: usize) -> usize {
+    pool::global().threads().min(len / MIN_ELEMS).max(1)
+}
+
+/// `f(part)` for every part in `0..parts` (at most the pool's threads), in parallel.
+pub(crate) fn run_parts(parts: usize, f: &(dyn Fn(usize) + Sync)) {
+    if parts <= 1 {
+        f(0);
+    } else {
+        pool::global().run(&|part| {
+            if part < parts {
+                f(part)
+            }
+        });
+    }
+}
+
+/// A network's parameters, gradient and Adam moments (four buffers of one layout), for the
+/// parts of one pool job that each update their own ranges.
+#[derive(Debug)]
+pub(crate) struct ParamBufs<T> {
+    p: SendPtr<T>,
+    g: SendPtr<T>,
+    m: SendPtr<T>,
+    v: SendPtr<T>,
+    len: usize,
+}
+
+impl<T> ParamBufs<T> {
+    /// The four buffers (of equal length; panics otherwise), borrowed for as long as the
+    /// result is used.
+    pub fn new(p: &mut [T], g: &mut [T], m: &mut [T], v: &mut [T]) -> Self {
+        let len = p.len();
+        assert!(
+            g.len() == len && m.len() == len && v.len() == len,
+            "parameter buffers of different lengths"
+        );
+        ParamBufs {
+            p: SendPtr(p.as_mut_ptr()),
+            g: SendPtr(g.as_mut_ptr()),
+            m: SendPtr(m.as_mut_ptr()),
+            v: SendPtr(v.as_mut_ptr()),
+            len,
+        }
+    }
+}
+
+/// The gradients of output rows `rows` of layer `s` (see [`weight_grad_rows`]; `x` its input,
+/// `dz` its pre-activation gradient, the whole batch), then Adam step `c` on exactly those
+/// parameters (the weight rows and the bias entries).
+///
+/// # Safety
+/// The buffers behind `b` are live and not otherwise used during the job; the parts calling
+/// this at the same time take disjoint rows (or different layers).
+pub(crate) unsafe fn grad_adam_rows<T: Float>(
+    b: &ParamBufs<T>,
+    s: DenseSlot,
+    x: Mat<'_, T>,
+    dz: Mat<'_, T>,
+    rows: Range<usize>,
+    c: AdamStep<T>,
+) {
+    if rows.is_empty() {
+        return;
+    }
+    let wr = s.w + rows.start * s.inp..s.w + rows.end * s.inp;
+    let br = s.b + rows.start..s.b + rows.end;
+    assert!(
+        wr.end <= b.len && br.end <= b.len,
+        "layer outside the parameters"
+    );
+    // SAFETY: in bounds (checked); these rows are this part's alone.
+    let (gw, gb) = unsafe { (range_of(b.g, wr.clone()), range_of(b.g, br.clone())) };
+    weight_grad_rows(s, x, dz, rows, gw, gb);
+    for (r, g) in [(wr, &*gw), (br, &*gb)] {
+        // SAFETY: as above.
+        let (p, m, v) = unsafe {
+            (
+                range_of(b.p, r.clone()),
+                range_of(b.m, r.clone()),
+                range_of(b.v, r),
+            )
+        };
+        adam_serial(p, g, m, v, c);
+    }
+}
+
 /// `f` on each part of `0..n` in parallel (one range when `n` is small).
 fn split(n: usize, min_per_part: usize, f: &(dyn Fn(Range<usize>) + Sync)) {
     pool::global().split(n, min_per_part, f)
@@ -310,7 +457,13 @@ pub(crate) fn gemm<T: Float>(
 }
 
 /// `c <- alpha a b + beta c` on this thread. Panics on mismatched shapes.
-fn gemm_serial<T: Float>(alpha: T, a: Mat<'_, T>, b: Mat<'_, T>, beta: T, c: MatMut<'_, T>) {
+pub(crate) fn gemm_serial<T: Float>(
+    alpha: T,
+    a: Mat<'_, T>,
+    b: Mat<'_, T>,
+    beta: T,
+    c: MatMut<'_, T>,
+) {
     assert!(
         a.cols == b.rows && c.rows == a.rows && c.cols == b.cols,
         "gemm: {}x{} times {}x{} into {}x{}",
@@ -413,7 +566,12 @@ pub(crate) fn dense_forward<T: Float>(layer: Dense<'_, T>, x: Mat<'_, T>, mut y:
     }
 }
 
-fn dense_forward_serial<T: Float>(layer: Dense<'_, T>, x: Mat<'_, T>, mut y: MatMut<'_, T>) {
+/// [`dense_forward`] on this thread.
+pub(crate) fn dense_forward_serial<T: Float>(
+    layer: Dense<'_, T>,
+    x: Mat<'_, T>,
+    mut y: MatMut<'_, T>,
+) {
     let Dense { p, s, act } = layer;
     gemm_serial(T::one(), s.weight(p), x, T::zero(), y.rb());
     let b = s.bias(p);
@@ -447,7 +605,7 @@ pub(crate) fn activate<T: Float>(xs: &mut [T], act: Activation) {
 }
 
 /// `x <- act(x)` element-wise on this thread.
-fn activate_serial<T: Float>(xs: &mut [T], act: Activation) {
+pub(crate) fn activate_serial<T: Float>(xs: &mut [T], act: Activation) {
     match act {
         Activation::Tanh => T::tanh_in_place(xs),
         Activation::Relu => {
@@ -532,7 +690,7 @@ pub(crate) fn dense_backward<T: Float>(
 }
 
 /// The column-wise part of [`dense_backward`] on this thread: `dy <- dy * act'`, then dx.
-fn dense_backward_cols<T: Float>(
+pub(crate) fn dense_backward_cols<T: Float>(
     p: &[T],
     s: DenseSlot,
     act: Activation,
@@ -581,7 +739,7 @@ pub(crate) fn act_derivative<T: Float>(g: &mut [T], y: &[T], act: Activation) {
 
 /// `g <- g * act'(z)` on this thread.
 #[inline]
-fn act_derivative_serial<T: Float>(g: &mut [T], y: &[T], act: Activation) {
+pub(crate) fn act_derivative_serial<T: Float>(g: &mut [T], y: &[T], act: Activation) {
     match act {
         Activation::Tanh => {
             for (gi, yi) in g.iter_mut().zip(y) {
@@ -656,7 +814,14 @@ pub(crate) fn adam_update<T: Float>(
     });
 }
 
-fn adam_serial<T: Float>(p: &mut [T], g: &[T], m: &mut [T], v: &mut [T], c: AdamStep<T>) {
+/// One Adam update of `p` in place on this thread (slices of equal length).
+pub(crate) fn adam_serial<T: Float>(
+    p: &mut [T],
+    g: &[T],
+    m: &mut [T],
+    v: &mut [T],
+    c: AdamStep<T>,
+) {
     #[cfg(target_arch = "x86_64")]
     if has_avx2() {
         // SAFETY: the CPU supports AVX2 (checked above).
@@ -669,14 +834,19 @@ fn adam_serial<T: Float>(p: &mut [T], g: &[T], m: &mut [T], v: &mut [T], c: Adam
 /// `t <- tau o + (1 - tau) t` element-wise.
 pub(crate) fn soft_update<T: Float>(t: &mut [T], o: &[T], tau: T) {
     assert_eq!(t.len(), o.len(), "soft update between different layouts");
-    let keep = T::one() - tau;
     let st = SharedSlice::of(t);
     split(o.len(), MIN_ELEMS, &|r| {
         // SAFETY: the parts' ranges are disjoint; `t` is borrowed for the whole job.
-        for (ti, oi) in unsafe { st.range(r.clone()) }.iter_mut().zip(&o[r]) {
-            *ti = tau * *oi + keep * *ti;
-        }
+        soft_update_serial(unsafe { st.range(r.clone()) }, &o[r], tau)
     });
+}
+
+/// `t <- tau o + (1 - tau) t` element-wise on this thread.
+pub(crate) fn soft_update_serial<T: Float>(t: &mut [T], o: &[T], tau: T) {
+    let keep = T::one() - tau;
+    for (ti, oi) in t.iter_mut().zip(o) {
+        *ti = tau * *oi + keep * *ti;
+    }
 }
 
 #[cfg(test)]

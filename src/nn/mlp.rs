@@ -14,12 +14,18 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::nn::adam::Adam;
 use crate::nn::float::Float;
-use crate::nn::kernels::{Dense, DenseSlot, Mat, MatMut, dense_backward, dense_forward};
+use crate::nn::kernels::{
+    Dense, DenseSlot, Mat, MatMut, ParamBufs, col_block, dense_backward, dense_backward_cols,
+    dense_forward, dense_forward_serial, grad_adam_rows, parts_for, run_parts,
+};
 use crate::nn::network::Network;
+use crate::nn::pool::{SendPtr, part_range};
 use crate::nn::store::TensorSlot;
 use crate::nn::{Activation, OutputInit};
 use crate::seeding::Rng;
+use std::ops::Range;
 
 /// The architecture of an MLP: layer widths (input first) and one activation per layer.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -112,6 +118,10 @@ pub struct MlpTape<T> {
     outs: Vec<DMatrix<T>>,
     /// Gradient scratch of each layer's output, same shapes.
     grads: Vec<DMatrix<T>>,
+    /// Where `outs` and `grads` live, for the parts of one pool job (each writes its own
+    /// columns); set by [`MlpTape::refresh`] before every job.
+    optrs: Vec<SendPtr<T>>,
+    gptrs: Vec<SendPtr<T>>,
 }
 
 impl<T: Float> MlpTape<T> {
@@ -121,11 +131,46 @@ impl<T: Float> MlpTape<T> {
             .iter()
             .map(|&w| DMatrix::zeros(w, n))
             .collect();
-        MlpTape {
+        let mut t = MlpTape {
             n,
             grads: outs.clone(),
+            optrs: Vec::with_capacity(outs.len()),
+            gptrs: Vec::with_capacity(outs.len()),
             outs,
-        }
+        };
+        t.refresh();
+        t
+    }
+
+    /// Record where the buffers are (allocation-free after the first call).
+    fn refresh(&mut self) {
+        self.optrs.clear();
+        self.optrs
+            .extend(self.outs.iter_mut().map(|o| SendPtr(o.as_mut_ptr())));
+        self.gptrs.clear();
+        self.gptrs
+            .extend(self.grads.iter_mut().map(|o| SendPtr(o.as_mut_ptr())));
+    }
+
+    /// Columns `r` of the output (out x r.len(), column-major), mutable.
+    ///
+    /// # Safety
+    /// As [`Mlp::forward_cols`]: the tape prepared, `r` within the batch and not overlapping
+    /// the columns of any other view of the tape that is live at the same time.
+    pub(crate) unsafe fn output_cols<'b>(&self, r: Range<usize>) -> &'b mut [T] {
+        let l = self.outs.len() - 1;
+        // SAFETY: the caller's guarantee.
+        unsafe { col_block(self.optrs[l], self.outs[l].nrows(), r) }
+    }
+
+    /// Columns `r` of the gradient of the output (where [`Mlp::backward_cols`] starts).
+    ///
+    /// # Safety
+    /// As [`MlpTape::output_cols`].
+    pub(crate) unsafe fn output_grad_cols<'b>(&self, r: Range<usize>) -> &'b mut [T] {
+        let l = self.outs.len() - 1;
+        // SAFETY: the caller's guarantee.
+        unsafe { col_block(self.gptrs[l], self.outs[l].nrows(), r) }
     }
 
     fn ensure(&mut self, spec: &MlpSpec, n: usize) {
@@ -236,6 +281,108 @@ impl<T: Float> Mlp<T> {
             );
         }
         tape.output()
+    }
+
+    /// Size `tape` for a batch of `n` that the parts of pool jobs then fill column by column
+    /// ([`Mlp::forward_cols`], [`Mlp::backward_cols`]); call before every such job.
+    pub(crate) fn prepare(&self, tape: &mut MlpTape<T>, n: usize) {
+        tape.ensure(&self.spec, n);
+        tape.refresh();
+    }
+
+    /// The forward pass of batch columns `r` on this thread: `x` holds those columns of the
+    /// input (input_dim x r.len()); every layer's output columns `r` go to the tape. The same
+    /// numbers as [`Mlp::forward`] for those columns.
+    ///
+    /// # Safety
+    /// `tape` was [`Mlp::prepare`]d for this network and the batch, and is not otherwise used
+    /// while the job runs; the parts calling this (or any other `_cols` method on the same
+    /// tape) at the same time have disjoint column ranges inside the batch.
+    pub(crate) unsafe fn forward_cols(&self, x: Mat<'_, T>, tape: &MlpTape<T>, r: Range<usize>) {
+        assert!(r.end <= tape.n, "forward_cols: columns outside the batch");
+        let m = r.len();
+        for (l, s) in self.layers.iter().enumerate() {
+            let layer = Dense::new(&self.params[..], *s, self.spec.activations[l]);
+            // SAFETY: columns `r` of the tape's buffers are this part's alone.
+            let y = MatMut::col_major(
+                unsafe { col_block(tape.optrs[l], s.out, r.clone()) },
+                s.out,
+                m,
+            );
+            if l == 0 {
+                dense_forward_serial(layer, x, y);
+            } else {
+                // SAFETY: as above (another buffer than `y`'s).
+                let xin = unsafe { col_block(tape.optrs[l - 1], s.inp, r.clone()) };
+                dense_forward_serial(layer, Mat::col_major(xin, s.inp, m), y);
+            }
+        }
+    }
+
+    /// The column-wise part of the backward pass of batch columns `r` on this thread, after
+    /// [`Mlp::forward_cols`] of the same columns and with dL/dy of those columns written to
+    /// [`MlpTape::output_grad_cols`]: every layer's dL/dz, columns `r`, stays in the tape for
+    /// [`Mlp::grad_step`]. No input gradient. The same numbers as [`Mlp::backward`].
+    ///
+    /// # Safety
+    /// As [`Mlp::forward_cols`].
+    pub(crate) unsafe fn backward_cols(&self, tape: &MlpTape<T>, r: Range<usize>) {
+        assert!(r.end <= tape.n, "backward_cols: columns outside the batch");
+        let m = r.len();
+        for l in (0..self.layers.len()).rev() {
+            let s = self.layers[l];
+            // SAFETY: columns `r` of the tape's buffers are this part's alone; three distinct
+            // buffers.
+            let (y, dy, dx) = unsafe {
+                (
+                    col_block(tape.optrs[l], s.out, r.clone()),
+                    col_block(tape.gptrs[l], s.out, r.clone()),
+                    (l > 0).then(|| col_block(tape.gptrs[l - 1], s.inp, r.clone())),
+                )
+            };
+            dense_backward_cols(
+                &self.params,
+                s,
+                self.spec.activations[l],
+                Mat::col_major(y, s.out, m),
+                MatMut::col_major(dy, s.out, m),
+                dx.map(|d| MatMut::col_major(d, s.inp, m)),
+            );
+        }
+    }
+
+    /// After [`Mlp::backward_cols`] of every column of the batch `x`: the weight and bias
+    /// gradients into `grad` (overwritten) and one step of `opt`, in one pool job split by
+    /// each layer's output rows. The same numbers as [`Mlp::backward`] then [`Adam::step`].
+    pub(crate) fn grad_step(
+        &mut self,
+        x: &DMatrix<T>,
+        tape: &MlpTape<T>,
+        grad: &mut [T],
+        opt: &mut Adam<T>,
+    ) {
+        let n = x.ncols();
+        assert!(
+            tape.n == n && grad.len() == self.params.len() && x.nrows() == self.input_dim(),
+            "MLP grad_step: shapes differ from the forward pass"
+        );
+        let c = opt.begin_step();
+        let (m, v) = opt.moments_mut();
+        let bufs = ParamBufs::new(&mut self.params, grad, m, v);
+        let layers = &self.layers;
+        let parts = parts_for(n);
+        run_parts(parts, &|part| {
+            for (l, s) in layers.iter().enumerate() {
+                let xin = if l == 0 {
+                    Mat::col_major(x.as_slice(), s.inp, n)
+                } else {
+                    Mat::col_major(tape.outs[l - 1].as_slice(), s.inp, n)
+                };
+                let dz = Mat::col_major(tape.grads[l].as_slice(), s.out, n);
+                // SAFETY: each part takes its own rows of every layer.
+                unsafe { grad_adam_rows(&bufs, *s, xin, dz, part_range(s.out, parts, part), c) };
+            }
+        });
     }
 
     /// Backward pass after [`Mlp::forward`] on the same `x`: given `dy` = dL/dy (output_dim x

@@ -2,9 +2,9 @@
 //!
 //! A [`Pool`] is `threads - 1` persistent std threads plus the caller. [`Pool::run`] runs one
 //! job `f(i)` for every part `i` in `0..threads` (part 0 on the caller) and returns when all
-//! parts are done. Workers wait for the next job by spinning briefly (an update is a few dozen
-//! jobs of a few microseconds each, too short for a sleep and wake-up), then yielding, then
-//! sleeping on a condition variable, so an idle pool costs nothing. Each part is claimed once
+//! parts are done. Workers wait for the next job by spinning briefly (an update is six jobs of
+//! tens to hundreds of microseconds each, see below; too short for a sleep and wake-up between
+//! them), then yielding, then sleeping on a condition variable, so an idle pool costs nothing. Each part is claimed once
 //! per job; after its own part the caller claims and runs every part no worker has started, so
 //! on an oversubscribed machine (a worker not scheduled) a job costs what it costs on one
 //! thread instead of waiting for the worker.
@@ -14,6 +14,14 @@
 //! forward pass and of the input gradient by batch columns, the weight gradients by output rows
 //! (each still sums over the whole batch in order), the element-wise loops by ranges. Results
 //! are therefore bit-identical for every thread count, `--threads 1` included.
+//!
+//! A training update (`rl::ac`) does not hand off every kernel: it runs six coarse jobs, each
+//! part taking a whole chain of kernels on its own batch columns or parameter rows: the TD
+//! target (both target networks forward and y, by columns); the critic's forward pass, dL/dQ
+//! and column-wise backward pass (by columns); its weight gradients and Adam (by each layer's
+//! output rows); the same two for the actor step (with the critic forward and dL/da and the
+//! behaviour-cloning term in the column job); both soft updates (by ranges). Every element is
+//! still computed by the same instructions in the same order as on one thread.
 //!
 //! The process has one pool ([`global`]), sized by [`set_threads`] before training starts (the
 //! default is one thread: the library alone never starts threads). A job that comes while

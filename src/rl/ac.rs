@@ -21,6 +21,11 @@
 use nalgebra::DMatrix;
 
 use crate::error::Result;
+use crate::nn::kernels::{
+    Mat, col_block, range_of, run_parts, soft_update_parts, soft_update_serial,
+    split_batch as split,
+};
+use crate::nn::pool::{SendPtr, part_range};
 use crate::nn::{
     Adam, AdamConfig, Critic, CriticGrads, CriticTape, Float, Mlp, MlpTape, Network, TensorSet,
 };
@@ -209,25 +214,83 @@ impl<T: Float> ActorCritic<T> {
         } else {
             (&self.actor, &self.critic)
         };
-        let a2 = actor.forward(&batch.s2, &mut self.ws.atape);
-        let q2 = critic.forward(&batch.s2, a2, &mut self.ws.ctape);
+        // One pool job: each part runs its batch columns through both targets and writes their
+        // y (the same numbers as one thread: see nn::pool).
         let g = T::of_f64(gamma);
-        let mut sum = 0.0;
-        for i in 0..n {
-            let yi = batch.r[i] + g * (T::one() - batch.terminated[i]) * q2[i];
-            y[i] = yi;
-            sum += yi.as_f64();
-        }
+        actor.prepare(&mut self.ws.atape, n);
+        critic.prepare(&mut self.ws.ctape, n);
+        let (atape, ctape) = (&self.ws.atape, &self.ws.ctape);
+        let sy = SendPtr(y.as_mut_ptr());
+        let (od, ad) = (actor.input_dim(), actor.output_dim());
+        let s2 = Mat::col_major(batch.s2.as_slice(), od, n);
+        split(n, &|r| {
+            // SAFETY: the tapes were prepared for this batch; each part has its own columns of
+            // them and of y (in bounds: y has n elements).
+            unsafe {
+                actor.forward_cols(s2.cols(r.clone()), atape, r.clone());
+                let a2 = atape.output_cols(r.clone());
+                critic.forward_cols(
+                    s2.cols(r.clone()),
+                    Mat::col_major(a2, ad, r.len()),
+                    ctape,
+                    r.clone(),
+                );
+                let q2 = ctape.q_cols(r.clone());
+                let y = range_of(sy, r.clone());
+                for (k, i) in r.enumerate() {
+                    y[k] = batch.r[i] + g * (T::one() - batch.terminated[i]) * q2[k];
+                }
+            }
+        });
+        let sum: f64 = y.iter().map(|v| v.as_f64()).sum();
         self.mean_y = sum / n as f64;
         self.mean_y
     }
 
     /// One Adam step of the critic on mean (Q(s, a) - y)^2; returns that loss (before the step).
+    ///
+    /// Two pool jobs: the forward pass, dL/dQ and the column-wise backward pass by batch
+    /// columns, then the parameter gradient and Adam by rows; the same numbers as
+    /// [`ActorCritic::critic_loss_grad`] then [`Adam::step`], for every thread count.
     pub fn critic_step(&mut self, batch: &Minibatch<T>, y: &[T]) -> f64 {
-        let loss = self.critic_loss_grad(batch, y).0;
-        self.critic_opt
-            .step(self.critic.params_mut(), &self.ws.cgrad);
-        loss
+        let n = batch.len();
+        assert_eq!(y.len(), n, "critic_step: y has the wrong length");
+        self.ws.ensure(n);
+        let two_over_n = T::of_f64(2.0 / n as f64);
+        let critic = &self.critic;
+        critic.prepare(&mut self.ws.ctape, n);
+        let ctape = &self.ws.ctape;
+        let (od, ad) = (critic.spec().obs_dim, critic.spec().act_dim);
+        let (s, a) = (
+            Mat::col_major(batch.s.as_slice(), od, n),
+            Mat::col_major(batch.a.as_slice(), ad, n),
+        );
+        split(n, &|r| {
+            // SAFETY: the tape was prepared for this batch; each part has its own columns.
+            unsafe {
+                critic.forward_cols(s.cols(r.clone()), a.cols(r.clone()), ctape, r.clone());
+                let (q, dq) = (ctape.q_cols(r.clone()), ctape.dq_cols(r.clone()));
+                for ((dqi, qi), yi) in dq.iter_mut().zip(q.iter()).zip(&y[r.clone()]) {
+                    *dqi = two_over_n * (*qi - *yi);
+                }
+                critic.backward_cols_params(ctape, r);
+            }
+        });
+        let (mut loss, mut qsum) = (0.0, 0.0);
+        for (q, yi) in self.ws.ctape.q().iter().zip(y) {
+            let d = *q - *yi;
+            loss += d.as_f64() * d.as_f64();
+            qsum += q.as_f64();
+        }
+        self.mean_q = qsum / n as f64;
+        self.critic.grad_step(
+            &batch.s,
+            &batch.a,
+            &self.ws.ctape,
+            &mut self.ws.cgrad,
+            &mut self.critic_opt,
+        );
+        loss / n as f64
     }
 
     /// The critic loss mean (Q(s, a) - y)^2 and its gradient (critic parameter layout), without
@@ -260,9 +323,84 @@ impl<T: Float> ActorCritic<T> {
 
     /// One Adam step of the actor on -mean Q(s, mu(s)) through the current critic (call after
     /// [`ActorCritic::critic_step`]), plus `bc` if given; returns the loss (before the step).
+    ///
+    /// Two pool jobs: the forward passes of the actor and the critic, dL/da, the
+    /// behaviour-cloning term and the actor's column-wise backward pass by batch columns, then
+    /// the actor's gradient and Adam by rows; the same numbers as
+    /// [`ActorCritic::actor_loss_grad`] then [`Adam::step`], for every thread count.
     pub fn actor_step(&mut self, batch: &Minibatch<T>, bc: Option<BcTerm>) -> f64 {
-        let loss = self.actor_loss_grad(batch, bc).0;
-        self.actor_opt.step(self.actor.params_mut(), &self.ws.agrad);
+        let n = batch.len();
+        self.ws.ensure(n);
+        let inv_n = 1.0 / n as f64;
+        let bc = bc.filter(|b| b.weight != 0.0);
+        let (actor, critic) = (&self.actor, &self.critic);
+        let (od, ad) = (actor.input_dim(), actor.output_dim());
+        if bc.is_some() {
+            assert!(
+                batch.lambda.len() == n && batch.a_w.shape() == (ad, n),
+                "BC term: lambda or a_w has the wrong shape"
+            );
+        }
+        let scale = T::of_f64(2.0 * bc.map_or(0.0, |b| b.weight) * inv_n);
+        let minus_inv_n = T::of_f64(-inv_n);
+        actor.prepare(&mut self.ws.atape, n);
+        critic.prepare(&mut self.ws.ctape, n);
+        let (atape, ctape) = (&self.ws.atape, &self.ws.ctape);
+        let sda = SendPtr(self.ws.da.as_mut_ptr());
+        let s = Mat::col_major(batch.s.as_slice(), od, n);
+        split(n, &|r| {
+            let m = r.len();
+            // SAFETY: the tapes were prepared for this batch; each part has its own columns of
+            // them and of da (ad x n).
+            unsafe {
+                actor.forward_cols(s.cols(r.clone()), atape, r.clone());
+                let mu = atape.output_cols(r.clone());
+                critic.forward_cols(
+                    s.cols(r.clone()),
+                    Mat::col_major(mu, ad, m),
+                    ctape,
+                    r.clone(),
+                );
+                ctape.dq_cols(r.clone()).fill(minus_inv_n);
+                let da = col_block(sda, ad, r.clone());
+                critic.backward_cols_action(ctape, r.clone(), da);
+                if bc.is_some() {
+                    for (k, jj) in r.clone().enumerate() {
+                        let lam = batch.lambda[jj];
+                        for c in 0..ad {
+                            let d = mu[k * ad + c] - batch.a_w[(c, jj)];
+                            da[k * ad + c] += scale * lam * d;
+                        }
+                    }
+                }
+                atape.output_grad_cols(r.clone()).copy_from_slice(da);
+                actor.backward_cols(atape, r);
+            }
+        });
+        let qsum: f64 = self.ws.ctape.q().iter().map(|q| q.as_f64()).sum();
+        self.mean_q_pi = qsum * inv_n;
+        let mut loss = -self.mean_q_pi;
+        if let Some(bc) = bc {
+            let mu = self.ws.atape.output();
+            let mut sum = 0.0;
+            for j in 0..n {
+                let lam = batch.lambda[j];
+                for c in 0..ad {
+                    let d = mu[(c, j)] - batch.a_w[(c, j)];
+                    sum += (lam * d * d).as_f64();
+                }
+            }
+            self.bc_loss = bc.weight * sum * inv_n;
+            loss += self.bc_loss;
+        } else {
+            self.bc_loss = 0.0;
+        }
+        self.actor.grad_step(
+            &batch.s,
+            &self.ws.atape,
+            &mut self.ws.agrad,
+            &mut self.actor_opt,
+        );
         loss
     }
 
@@ -320,13 +458,38 @@ impl<T: Float> ActorCritic<T> {
     }
 
     /// Soft update of both targets towards the online networks (no-op without targets).
+    ///
+    /// One pool job for both: each part moves its own range of each network's parameters.
     pub fn soft_update(&mut self, tau: f64) {
-        if let Some(t) = &mut self.actor_target {
-            t.soft_update_from(&self.actor, tau);
-        }
-        if let Some(t) = &mut self.critic_target {
-            t.soft_update_from(&self.critic, tau);
-        }
+        let (Some(at), Some(ct)) = (&mut self.actor_target, &mut self.critic_target) else {
+            if let Some(t) = &mut self.actor_target {
+                t.soft_update_from(&self.actor, tau);
+            }
+            if let Some(t) = &mut self.critic_target {
+                t.soft_update_from(&self.critic, tau);
+            }
+            return;
+        };
+        assert!(
+            at.spec() == self.actor.spec() && ct.spec() == self.critic.spec(),
+            "soft update between networks of different architectures"
+        );
+        let tau = T::of_f64(tau);
+        let (ao, co) = (self.actor.params(), self.critic.params());
+        let (ap, cp) = (
+            SendPtr(at.params_mut().as_mut_ptr()),
+            SendPtr(ct.params_mut().as_mut_ptr()),
+        );
+        let parts = soft_update_parts(ao.len() + co.len());
+        run_parts(parts, &|part| {
+            for (t, o) in [(ap, ao), (cp, co)] {
+                let r = part_range(o.len(), parts, part);
+                // SAFETY: each part has its own range of each target (as long as the online
+                // network, checked by the architectures above).
+                let t = unsafe { range_of(t, r.clone()) };
+                soft_update_serial(t, &o[r], tau);
+            }
+        });
     }
 
     /// Mean Q(s, a) of the last critic step (before it).
@@ -572,5 +735,111 @@ mod tests {
         let before = ac.actor.clone();
         assert!(ac.load_from(&set).is_err(), "the file has no targets");
         assert_eq!(ac.actor, before);
+    }
+
+    /// The update as the per-kernel path computes it: the forward passes for y, the loss
+    /// gradients, then Adam and the soft updates one network at a time.
+    fn by_kernels(ac: &mut ActorCritic<f32>, b: &Minibatch<f32>, bc: Option<BcTerm>) -> [f64; 3] {
+        let n = b.len();
+        let (at, ct) = (
+            ac.actor_target.clone().unwrap(),
+            ac.critic_target.clone().unwrap(),
+        );
+        let mut tape = at.tape(n);
+        let a2 = at.forward(&b.s2, &mut tape).clone();
+        let mut ctape = ct.tape(n);
+        let q2 = ct.forward(&b.s2, &a2, &mut ctape).clone();
+        let y: Vec<f32> = (0..n)
+            .map(|i| b.r[i] + 0.99f32 * (1.0 - b.terminated[i]) * q2[i])
+            .collect();
+        let critic_loss = ac.critic_loss_grad(b, &y).0;
+        let g = ac.ws.cgrad.clone();
+        ac.critic_opt.step(ac.critic.params_mut(), &g);
+        let actor_loss = ac.actor_loss_grad(b, bc).0;
+        let g = ac.ws.agrad.clone();
+        ac.actor_opt.step(ac.actor.params_mut(), &g);
+        let (a, c) = (ac.actor.clone(), ac.critic.clone());
+        ac.actor_target.as_mut().unwrap().soft_update_from(&a, 0.01);
+        ac.critic_target
+            .as_mut()
+            .unwrap()
+            .soft_update_from(&c, 0.01);
+        [
+            y.iter().map(|v| f64::from(*v)).sum::<f64>() / n as f64,
+            critic_loss,
+            actor_loss,
+        ]
+    }
+
+    #[test]
+    fn the_pool_jobs_give_the_bits_of_the_per_kernel_update() {
+        let mut rng = seeding::stream(9, "ac");
+        let a: Mlp<f32> = Mlp::init(MlpSpec::actor(16, 4), OutputInit::Uniform(3e-3), &mut rng);
+        let c = Critic::init(
+            CriticSpec::method(16, 4),
+            OutputInit::Uniform(3e-3),
+            &mut rng,
+        )
+        .expect("valid");
+        let cfg = AdamConfig::with_lr(1e-3);
+        let start = ActorCritic::new(a, c, true, cfg, cfg, 256);
+        for (n, threads) in [(256, 1), (256, 2), (256, 3), (100, 2), (7, 2)] {
+            crate::nn::pool::set_threads(threads);
+            let mut b = Minibatch::<f32>::new(16, 4, n);
+            for (i, v) in
+                b.s.iter_mut()
+                    .chain(b.s2.iter_mut())
+                    .chain(b.a.iter_mut())
+                    .chain(b.a_w.iter_mut())
+                    .enumerate()
+            {
+                *v = ((i as f32) * 0.37).sin();
+            }
+            for j in 0..n {
+                b.r[j] = (j as f32 * 0.1).cos();
+                b.terminated[j] = f32::from(j % 9 == 0);
+                b.lambda[j] = (j % 3) as f32 * 0.4;
+            }
+            let bc = Some(BcTerm { weight: 0.7 });
+            let (mut jobs, mut kernels) = (start.clone(), start.clone());
+            for _ in 0..3 {
+                let mut y = vec![0.0; n];
+                let got = [
+                    jobs.td_target(&b, 0.99, true, &mut y),
+                    jobs.critic_step(&b, &y),
+                    jobs.actor_step(&b, bc),
+                ];
+                jobs.soft_update(0.01);
+                let want = by_kernels(&mut kernels, &b, bc);
+                assert_eq!(
+                    got.map(f64::to_bits),
+                    want.map(f64::to_bits),
+                    "n {n}, {threads} threads"
+                );
+                assert_eq!(jobs.bc_loss().to_bits(), kernels.bc_loss().to_bits());
+                assert_eq!(jobs.mean_q().to_bits(), kernels.mean_q().to_bits());
+                assert_eq!(jobs.mean_q_pi().to_bits(), kernels.mean_q_pi().to_bits());
+                let bits = |x: &ActorCritic<f32>| -> Vec<u32> {
+                    [
+                        x.actor.params(),
+                        x.critic.params(),
+                        x.actor_target.as_ref().unwrap().params(),
+                        x.critic_target.as_ref().unwrap().params(),
+                        x.actor_opt.exp_avg_sq(),
+                        x.critic_opt.exp_avg(),
+                        &x.ws.agrad,
+                        &x.ws.cgrad,
+                    ]
+                    .iter()
+                    .flat_map(|p| p.iter().map(|v| v.to_bits()))
+                    .collect()
+                };
+                assert!(
+                    bits(&jobs) == bits(&kernels),
+                    "n {n}, {threads} threads: weights differ"
+                );
+            }
+        }
+        crate::nn::pool::set_threads(1);
     }
 }
