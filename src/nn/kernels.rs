@@ -716,6 +716,17 @@ pub(crate) fn dense_backward_cols<T: Float>(
 /// `gb[i] <- sum_j dy[i, j]`, summed over j in order.
 fn bias_grad<T: Float>(gb: &mut [T], dy: Mat<'_, T>) {
     gb.fill(T::zero());
+    if dy.rs == 1 {
+        // Column slices: the same sums in the same order, as a vector loop without bounds
+        // checks per element.
+        let gb = &mut gb[..dy.rows];
+        for j in 0..dy.cols {
+            for (b, d) in gb.iter_mut().zip(dy.col(j)) {
+                *b += *d;
+            }
+        }
+        return;
+    }
     for j in 0..dy.cols {
         for (i, b) in gb.iter_mut().enumerate() {
             *b += dy.data[i * dy.rs + j * dy.cs];
