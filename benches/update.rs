@@ -3,8 +3,8 @@
 //! with the wall time per update printed. Small enough to run under
 //! `valgrind --tool=callgrind` (instruction counts are repeatable on a loaded machine).
 //!
-//! Run: `cargo bench --bench update -- [algo] [batch] [updates] [threads]`
-//! (defaults `ddpg 256 2000 1`); the last output line is
+//! Run: `cargo bench --bench update -- [algo] [batch] [updates] [threads] [tanh]`
+//! (defaults `ddpg 256 2000 1 exact`; `tanh` is `network.tanh`); the last output line is
 //! `algo batch updates threads us_per_update checksum`.
 
 use std::hint::black_box;
@@ -30,7 +30,9 @@ fn main() {
     };
     let (batch, updates, threads) = (num(1, 256), num(2, 2000), num(3, 1));
     wac::nn::pool::set_threads(threads);
-    let (mut learner, replay, mut rng) = learning::learner(algo, batch);
+    let tanh = args.get(4).map_or("exact", String::as_str);
+    let (mut learner, replay, mut rng) =
+        learning::learner_with(algo, batch, &[&format!("network.tanh={tanh}")]);
     // Warm up (sizes the workspaces, wakes the pool).
     for k in 0..5 {
         black_box(learner.learn(&replay, k, &mut rng));

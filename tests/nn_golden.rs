@@ -228,6 +228,62 @@ fn mlp_forward_and_backward_match_pytorch() {
     }
 }
 
+/// `network.tanh = "fast"` (the rational tanh, `Activation::TanhFast`) is not held to the
+/// golden tolerance above: its error (3.6e-7 in f32, 2.6e-7 in f64, relative, `nn::float`)
+/// passes through every layer. What it does keep: the MLP files' outputs and input gradients
+/// within FAST_TOL (relative to max(|value|, 1)) of PyTorch's exact tanh, in f64: measured worst
+/// 3.4e-8 on these files, with one value near zero outside the exact tanh's tolerance.
+const FAST_TOL: f64 = 1e-6;
+
+#[test]
+fn mlp_with_the_fast_tanh_stays_within_its_tolerance_of_pytorch() {
+    let mut worst = 0.0f64;
+    let (mut tested, mut outside) = (0, 0);
+    for (name, f) in fixtures("mlp") {
+        let acts: Vec<Activation> = activations(&f["activations"])
+            .into_iter()
+            .map(|a| {
+                if a == Activation::Tanh {
+                    Activation::TanhFast
+                } else {
+                    a
+                }
+            })
+            .collect();
+        if !acts.contains(&Activation::TanhFast) {
+            continue;
+        }
+        tested += 1;
+        let spec = MlpSpec::new(sizes(&f["sizes"]), acts).expect("spec");
+        let net = mlp_from(spec, &f);
+        let x = samples(&f["x"]);
+        let mut tape = net.tape(x.ncols());
+        let y = net.forward(&x, &mut tape).clone();
+        let dy = samples(&f["dy"]);
+        let mut grad = vec![0.0; net.num_params()];
+        let mut dx = DMatrix::zeros(x.nrows(), x.ncols());
+        net.backward(&x, &mut tape, &dy, &mut grad, Some(&mut dx));
+        for (what, got, want) in [
+            ("y", rows_of(&y), flat(&f["y"])),
+            ("dx", rows_of(&dx), flat(&f["dx"])),
+        ] {
+            for (g, w) in got.iter().zip(&want) {
+                let d = (g - w).abs() / w.abs().max(1.0);
+                worst = worst.max(d);
+                if (g - w).abs() > (REL * w.abs()).max(ABS) {
+                    outside += 1;
+                }
+                assert!(d <= FAST_TOL, "{name} {what}: got {g:e}, expected {w:e}");
+            }
+        }
+    }
+    eprintln!(
+        "fast tanh: worst difference from PyTorch {worst:e} (relative, absolute below 1); \
+         {outside} values outside the exact tanh's golden tolerance"
+    );
+    assert!(tested > 0, "no MLP golden file with tanh");
+}
+
 #[test]
 fn critic_forward_and_backward_match_pytorch() {
     for (name, f) in fixtures("critic") {

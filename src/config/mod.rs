@@ -43,7 +43,7 @@ pub use eval::{
 };
 pub use experiment::{AblationConfig, ExperimentConfig, QualityConfig};
 pub use fly::{FlyConfig, SitlConfig};
-pub use network::{Activation, NetworkConfig};
+pub use network::{Activation, NetworkConfig, TanhKind};
 pub use noise::{NoiseConfig, NoiseKind};
 pub use observation::{ObsLayout, ObservationConfig};
 pub use pid::{PidConfig, PidGains};

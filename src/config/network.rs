@@ -18,6 +18,19 @@ pub enum Activation {
     Relu,
 }
 
+/// How tanh is computed in the actor and the critic (`network.tanh`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TanhKind {
+    /// The accurate vectorised tanh (a few units in the last place; the default).
+    #[default]
+    Exact,
+    /// A cheaper rational approximation (worst error 3.6e-7 in f32, about 10% faster updates
+    /// measured, BENCHMARKS.md): changes the numbers, so only on request. Recorded in the
+    /// checkpoint's architecture (`tanh_fast`), so evaluation and flight use it too.
+    Fast,
+}
+
 /// Network shapes (docs/method.md §2.2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -32,6 +45,10 @@ pub struct NetworkConfig {
     pub critic_joint: usize,
     /// Activation of every hidden layer.
     pub activation: Activation,
+    /// How tanh is computed in the actor and the critic (the actor's output and any tanh
+    /// hidden layer); the watcher's gain net always uses the exact one.
+    #[serde(default)]
+    pub tanh: TanhKind,
     /// Watcher gain-network hidden widths (16 -> ... -> 7, linear output).
     pub watcher_hidden: Vec<usize>,
 }

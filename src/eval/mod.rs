@@ -143,6 +143,7 @@ pub fn ignored_keys(config: &Config, trained: &Config) -> Vec<&'static str> {
         network.critic_action,
         network.critic_joint,
         network.activation,
+        network.tanh,
         network.watcher_hidden,
         task.action_map,
         task.action_span,

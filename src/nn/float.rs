@@ -42,6 +42,11 @@ pub trait Float:
     fn fast_tanh(self) -> Self;
     /// `xs[i] <- tanh(xs[i])` for every element.
     fn tanh_in_place(xs: &mut [Self]);
+    /// tanh of one value by the cheaper rational approximation of `network.tanh = "fast"`
+    /// (see [`tanh_rational_body`]; not bit-identical to [`Float::fast_tanh`]).
+    fn tanh_rational(self) -> Self;
+    /// `xs[i] <- tanh_rational(xs[i])` for every element.
+    fn tanh_rational_in_place(xs: &mut [Self]);
 
     /// `C <- alpha A B + beta C` for strided matrices: A is m x k, B is k x n, C is m x n, with
     /// element (i, j) of A at `a + i rsa + j csa` (likewise B and C). C is not read when beta is
@@ -205,6 +210,104 @@ fn tanh_loop_f64_avx512(xs: &mut [f64]) {
     tanh_loop_f64(xs)
 }
 
+/// tanh(x) ~ x p(x^2) / q(x^2), p of degree 6 and q of degree 3 in x^2 (the 13/6 rational
+/// approximation of Eigen's `ptanh_float`), on x clamped to +-7.905 (where it reaches 1 in f32),
+/// and x itself for |x| < 4e-4 (where tanh x = x to f32 precision). About half the operations
+/// of [`fast_tanh_body`] and no exponent manipulation; its accuracy is that of the fit (worst
+/// relative error measured 3.6e-7 in f32 and 2.6e-7 in f64, against `f64::tanh`, in the unit tests).
+/// NaN stays NaN. The same numbers whichever of the compiled loops runs (no FMA).
+macro_rules! tanh_rational_body {
+    ($x:expr, $t:ty) => {{
+        let x: $t = $x;
+        const CLAMP: $t = 7.905_311_107_635_498;
+        let xc = if x.abs() < CLAMP {
+            x
+        } else {
+            CLAMP.copysign(x)
+        };
+        let x2 = xc * xc;
+        let mut p: $t = x2 * -2.760_768_477_423_55e-16 + 2.000_187_904_824_77e-13;
+        p = p * x2 + -8.604_671_522_137_35e-11;
+        p = p * x2 + 5.122_297_090_371_14e-8;
+        p = p * x2 + 1.485_722_357_179_79e-5;
+        p = p * x2 + 6.372_619_288_754_36e-4;
+        p = p * x2 + 4.893_524_558_917_86e-3;
+        let p = p * xc;
+        let mut q: $t = x2 * 1.198_258_394_667_02e-6 + 1.185_347_056_866_54e-4;
+        q = q * x2 + 2.268_434_632_439_00e-3;
+        q = q * x2 + 4.893_525_185_543_85e-3;
+        let t = p / q;
+        if x.abs() < 4e-4 || x.is_nan() { x } else { t }
+    }};
+}
+
+#[inline(always)]
+#[allow(clippy::excessive_precision)] // the f64 version's digits, rounded to f32 here
+fn tanh_rational_f32(x: f32) -> f32 {
+    tanh_rational_body!(x, f32)
+}
+
+#[inline(always)]
+fn tanh_rational_f64(x: f64) -> f64 {
+    tanh_rational_body!(x, f64)
+}
+
+/// The rational tanh's slice loop of one float type, compiled baseline, AVX2 and AVX-512F, and
+/// picked at run time.
+macro_rules! rational_loops {
+    ($t:ty, $one:ident, $base:ident, $avx2:ident, $avx512:ident, $dispatch:ident) => {
+        #[inline(always)]
+        fn $base(xs: &mut [$t]) {
+            for x in xs {
+                *x = $one(*x);
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        fn $avx2(xs: &mut [$t]) {
+            $base(xs)
+        }
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f")]
+        fn $avx512(xs: &mut [$t]) {
+            $base(xs)
+        }
+        fn $dispatch(xs: &mut [$t]) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if has_avx512() {
+                    // SAFETY: the CPU supports AVX-512F (checked above).
+                    unsafe { $avx512(xs) };
+                    return;
+                }
+                if has_avx2() {
+                    // SAFETY: the CPU supports AVX2 (checked above).
+                    unsafe { $avx2(xs) };
+                    return;
+                }
+            }
+            $base(xs)
+        }
+    };
+}
+
+rational_loops!(
+    f32,
+    tanh_rational_f32,
+    rational_loop_f32,
+    rational_loop_f32_avx2,
+    rational_loop_f32_avx512,
+    rational_in_place_f32
+);
+rational_loops!(
+    f64,
+    tanh_rational_f64,
+    rational_loop_f64,
+    rational_loop_f64_avx2,
+    rational_loop_f64_avx512,
+    rational_in_place_f64
+);
+
 /// True when the running CPU has AVX-512F (checked once, then cached by std). Only x86_64
 /// has the wide loops; other targets (the Jetson's aarch64) use the portable ones.
 #[cfg(target_arch = "x86_64")]
@@ -247,6 +350,13 @@ impl Float for f32 {
     #[inline]
     fn fast_tanh(self) -> Self {
         tanh_f32(self)
+    }
+    #[inline]
+    fn tanh_rational(self) -> Self {
+        tanh_rational_f32(self)
+    }
+    fn tanh_rational_in_place(xs: &mut [Self]) {
+        rational_in_place_f32(xs)
     }
     fn tanh_in_place(xs: &mut [Self]) {
         #[cfg(target_arch = "x86_64")]
@@ -314,6 +424,13 @@ impl Float for f64 {
     #[inline]
     fn fast_tanh(self) -> Self {
         tanh_f64(self)
+    }
+    #[inline]
+    fn tanh_rational(self) -> Self {
+        tanh_rational_f64(self)
+    }
+    fn tanh_rational_in_place(xs: &mut [Self]) {
+        rational_in_place_f64(xs)
     }
     fn tanh_in_place(xs: &mut [Self]) {
         #[cfg(target_arch = "x86_64")]
@@ -411,6 +528,46 @@ mod tests {
         assert!(
             worst < 4.0 * f64::from(f32::EPSILON),
             "worst relative error {worst:e}"
+        );
+    }
+
+    #[test]
+    fn rational_tanh_error_against_f64_tanh() {
+        let (mut w32, mut w64, mut abs32) = (0.0f64, 0.0f64, 0.0f64);
+        for x in grid() {
+            let xf = x as f32;
+            let exact = f64::from(xf).tanh();
+            let got = f64::from(tanh_rational_f32(xf));
+            w32 = w32.max(((got - exact) / exact.abs().max(1e-300)).abs());
+            abs32 = abs32.max((got - exact).abs());
+            let e64 = x.tanh();
+            w64 = w64.max(((tanh_rational_f64(x) - e64) / e64.abs().max(1e-300)).abs());
+        }
+        eprintln!(
+            "rational tanh: worst relative error f32 {w32:e} (absolute {abs32:e}), f64 {w64:e}"
+        );
+        assert!(
+            w32 < 5e-7 && abs32 < 5e-7,
+            "f32: {w32:e} relative, {abs32:e} absolute"
+        );
+        assert!(w64 < 5e-7, "f64: {w64:e}");
+        // Odd, saturating, NaN kept, and the slice loop gives the scalar's bits.
+        assert_eq!(tanh_rational_f32(-0.7), -tanh_rational_f32(0.7));
+        assert_eq!(tanh_rational_f32(f32::INFINITY), tanh_rational_f32(50.0));
+        assert!((tanh_rational_f32(50.0) - 1.0).abs() <= f32::EPSILON);
+        assert!(tanh_rational_f64(f64::NAN).is_nan());
+        let xs: Vec<f32> = grid().into_iter().step_by(97).map(|x| x as f32).collect();
+        let mut v = xs.clone();
+        f32::tanh_rational_in_place(&mut v);
+        assert!(
+            v.iter()
+                .zip(&xs)
+                .all(|(a, x)| a.to_bits() == tanh_rational_f32(*x).to_bits())
+        );
+        assert!(
+            v.iter()
+                .zip(&xs)
+                .all(|(a, x)| (f64::from(*a) - f64::from(*x).tanh()).abs() < 5e-7)
         );
     }
 

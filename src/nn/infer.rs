@@ -134,6 +134,11 @@ fn run<T: Float>(layers: &[Layer], p: &[T], a: &mut [T], b: &mut [T]) {
                     *v = v.fast_tanh();
                 }
             }
+            Activation::TanhFast => {
+                for v in y.iter_mut() {
+                    *v = v.tanh_rational();
+                }
+            }
             Activation::Relu => {
                 for v in y.iter_mut() {
                     if *v < T::zero() {

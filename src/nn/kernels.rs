@@ -608,6 +608,7 @@ pub(crate) fn activate<T: Float>(xs: &mut [T], act: Activation) {
 pub(crate) fn activate_serial<T: Float>(xs: &mut [T], act: Activation) {
     match act {
         Activation::Tanh => T::tanh_in_place(xs),
+        Activation::TanhFast => T::tanh_rational_in_place(xs),
         Activation::Relu => {
             for z in xs.iter_mut() {
                 // `max` would turn NaN into 0; keep it visible.
@@ -752,7 +753,7 @@ pub(crate) fn act_derivative<T: Float>(g: &mut [T], y: &[T], act: Activation) {
 #[inline]
 pub(crate) fn act_derivative_serial<T: Float>(g: &mut [T], y: &[T], act: Activation) {
     match act {
-        Activation::Tanh => {
+        Activation::Tanh | Activation::TanhFast => {
             for (gi, yi) in g.iter_mut().zip(y) {
                 *gi *= T::one() - *yi * *yi;
             }

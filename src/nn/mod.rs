@@ -43,6 +43,10 @@ pub type Real = f32;
 pub enum Activation {
     /// Hyperbolic tangent.
     Tanh,
+    /// Hyperbolic tangent by a cheaper rational approximation ([`Float::tanh_rational`]): the
+    /// opt-in `network.tanh = "fast"`. Not bit-identical to [`Activation::Tanh`].
+    #[serde(rename = "tanh_fast")]
+    TanhFast,
     /// max(0, x).
     Relu,
     /// No activation (a linear layer).
@@ -60,19 +64,21 @@ impl From<crate::config::Activation> for Activation {
 }
 
 impl Activation {
-    /// The name used in files and configurations: `tanh`, `relu`, `identity`.
+    /// The name used in files and configurations: `tanh`, `tanh_fast`, `relu`, `identity`.
     pub fn name(self) -> &'static str {
         match self {
             Activation::Tanh => "tanh",
+            Activation::TanhFast => "tanh_fast",
             Activation::Relu => "relu",
             Activation::Identity => "identity",
         }
     }
 
-    /// Parse a name (`tanh`, `relu`, `identity` or `linear`).
+    /// Parse a name (`tanh`, `tanh_fast`, `relu`, `identity` or `linear`).
     pub fn parse(s: &str) -> Option<Activation> {
         match s {
             "tanh" => Some(Activation::Tanh),
+            "tanh_fast" => Some(Activation::TanhFast),
             "relu" => Some(Activation::Relu),
             "identity" | "linear" => Some(Activation::Identity),
             _ => None,

@@ -5,7 +5,7 @@
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Algo, Config};
+use crate::config::{Algo, Config, TanhKind};
 use crate::error::Result;
 use crate::nn::{
     Activation, AdamConfig, Critic, CriticSpec, Float, Mlp, MlpSpec, MlpTape, OutputInit, Real,
@@ -123,14 +123,22 @@ pub fn obs_dim(config: &Config) -> usize {
     crate::observation::layout_dim(config.observation.layout)
 }
 
+/// `act` with tanh computed as `network.tanh` says.
+fn with_tanh(config: &Config, act: Activation) -> Activation {
+    match (act, config.network.tanh) {
+        (Activation::Tanh, TanhKind::Fast) => Activation::TanhFast,
+        _ => act,
+    }
+}
+
 /// The actor's architecture for a configuration.
 pub fn actor_spec(config: &Config) -> MlpSpec {
     MlpSpec::stack(
         obs_dim(config),
         &config.network.actor_hidden,
         ACT_DIM,
-        config.network.activation.into(),
-        Activation::Tanh,
+        with_tanh(config, config.network.activation.into()),
+        with_tanh(config, Activation::Tanh),
     )
 }
 
@@ -142,7 +150,7 @@ pub fn critic_spec(config: &Config) -> CriticSpec {
         state_width: config.network.critic_state,
         action_width: config.network.critic_action,
         joint_width: config.network.critic_joint,
-        activation: config.network.activation.into(),
+        activation: with_tanh(config, config.network.activation.into()),
     }
 }
 
@@ -342,6 +350,55 @@ mod tests {
         let l = make_learner(&c, &mut seeding::stream(0, "init")).unwrap();
         assert_eq!(l.shared().ac.actor.spec(), &a);
         assert_eq!(l.shared().ac.critic.spec(), &q);
+    }
+
+    #[test]
+    fn the_fast_tanh_is_opt_in_and_recorded_in_the_checkpoint() {
+        use crate::config::ConfigBuilder;
+        use crate::nn::{Mlp, TensorSet};
+        // The default is the exact tanh.
+        let exact = config("ddpg", &[]);
+        assert_eq!(exact.network.tanh, TanhKind::Exact);
+        assert!(
+            actor_spec(&exact)
+                .activations
+                .iter()
+                .all(|a| *a == Activation::Tanh)
+        );
+        // "fast": every tanh of the actor and the critic, nothing else.
+        let c = config("ddpg", &["network.tanh=fast"]);
+        let a = actor_spec(&c);
+        assert!(a.activations.iter().all(|a| *a == Activation::TanhFast));
+        assert_eq!(critic_spec(&c).activation, Activation::TanhFast);
+        let relu = config("ddpg", &["network.tanh=fast", "network.activation=relu"]);
+        assert_eq!(
+            actor_spec(&relu).activations,
+            [
+                Activation::Relu,
+                Activation::Relu,
+                Activation::Relu,
+                Activation::TanhFast
+            ]
+        );
+        assert_eq!(critic_spec(&relu).activation, Activation::Relu);
+        // The checkpoint's architecture records it, so a loaded actor (eval, fly) uses it.
+        let l = make_learner(&c, &mut seeding::stream(0, "init")).unwrap();
+        let mut set = TensorSet::new();
+        l.save_to(&mut set).unwrap();
+        let back = Mlp::<Real>::load_from(&set, "actor").unwrap();
+        assert_eq!(back.spec(), &a);
+        // An exact-tanh network refuses the fast one's weights (and the other way round).
+        let mut other = make_learner(&exact, &mut seeding::stream(0, "init")).unwrap();
+        assert!(other.load_from(&set).is_err());
+        // Anything else is refused, naming the key.
+        let mut b = ConfigBuilder::new();
+        let e = b
+            .set("network.tanh=quick")
+            .err()
+            .map(|e| e.to_string())
+            .or_else(|| b.build().err().map(|e| e.to_string()))
+            .expect("network.tanh=quick refused");
+        assert!(e.contains("tanh"), "{e}");
     }
 
     #[test]

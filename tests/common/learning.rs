@@ -17,10 +17,24 @@ pub const FILL: usize = 4096;
 /// The learner of `algo` (`qac`, `ddpg`, `wac`) with the built-in configuration at batch size
 /// `batch`, a replay buffer of [`FILL`] random transitions (WAC's blend weight 0.5 on every
 /// one, so its behaviour-cloning term has work), and the learning random stream.
+#[allow(dead_code)] // the update bench uses learner_with only
 pub fn learner(algo: &str, batch: usize) -> (Box<dyn Learner>, Replay<Real>, Rng) {
+    learner_with(algo, batch, &[])
+}
+
+/// [`learner`] with these `--set` overrides on top.
+#[allow(dead_code)] // not every user of this module needs it
+pub fn learner_with(
+    algo: &str,
+    batch: usize,
+    extra: &[&str],
+) -> (Box<dyn Learner>, Replay<Real>, Rng) {
     let mut b = ConfigBuilder::new();
     b.set(&format!("train.algo={algo}")).expect("algo");
     b.set(&format!("train.batch_size={batch}")).expect("batch");
+    for s in extra {
+        b.set(s).expect("override");
+    }
     let config = b.build().expect("valid config");
     let mut rng = seeding::stream(1, "bench");
     let learner = make_learner(&config, &mut rng).expect("learner");
