@@ -237,7 +237,10 @@ macro_rules! tanh_rational_body {
         q = q * x2 + 2.268_434_632_439_00e-3;
         q = q * x2 + 4.893_525_185_543_85e-3;
         let t = p / q;
-        if x.abs() < 4e-4 || x.is_nan() { x } else { t }
+        // One comparison for both: false for NaN (kept) and for |x| < 4e-4 (tanh x = x).
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
+        let keep_x = !(x.abs() >= 4e-4);
+        if keep_x { x } else { t }
     }};
 }
 
