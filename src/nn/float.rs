@@ -43,7 +43,7 @@ pub trait Float:
     /// `xs[i] <- tanh(xs[i])` for every element.
     fn tanh_in_place(xs: &mut [Self]);
     /// tanh of one value by the cheaper rational approximation of `network.tanh = "fast"`
-    /// (see [`tanh_rational_body`]; not bit-identical to [`Float::fast_tanh`]).
+    /// (`tanh_rational_body` in this module; not bit-identical to [`Float::fast_tanh`]).
     fn tanh_rational(self) -> Self;
     /// `xs[i] <- tanh_rational(xs[i])` for every element.
     fn tanh_rational_in_place(xs: &mut [Self]);
@@ -213,7 +213,7 @@ fn tanh_loop_f64_avx512(xs: &mut [f64]) {
 /// tanh(x) ~ x p(x^2) / q(x^2), p of degree 6 and q of degree 3 in x^2 (the 13/6 rational
 /// approximation of Eigen's `ptanh_float`), on x clamped to +-7.905 (where it reaches 1 in f32),
 /// and x itself for |x| < 4e-4 (where tanh x = x to f32 precision). About half the operations
-/// of [`fast_tanh_body`] and no exponent manipulation; its accuracy is that of the fit (worst
+/// of `fast_tanh_body` and no exponent manipulation; its accuracy is that of the fit (worst
 /// relative error measured 3.6e-7 in f32 and 2.6e-7 in f64, against `f64::tanh`, in the unit tests).
 /// NaN stays NaN. The same numbers whichever of the compiled loops runs (no FMA).
 macro_rules! tanh_rational_body {

@@ -12,6 +12,11 @@
 //! output element is computed by the same instructions in the same order whatever the split
 //! (matrixmultiply sums every element over k in order, in one accumulator, wherever its tile
 //! lies), so the results are bit-identical for every thread count.
+//!
+//! The training update does not use these splitting entry points: it runs six coarse pool jobs
+//! (`rl::ac`, through `Mlp::forward_cols` and the like) whose parts call the `_serial` kernels
+//! here on their own batch columns ([`col_block`]) or parameter rows ([`grad_adam_rows`]), with
+//! the same per-element arithmetic.
 
 use crate::nn::Activation;
 use crate::nn::float::Float;
