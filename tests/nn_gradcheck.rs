@@ -210,13 +210,14 @@ fn small_learner(seed: u64, act: Activation, n: usize) -> (ActorCritic<f64>, Min
 
 #[test]
 fn actor_loss_gradient_with_bc_term_matches_finite_differences() {
-    for (seed, act) in [
-        (1, Activation::Tanh),
-        (2, Activation::Relu),
-        (3, Activation::Tanh),
+    // The third case has a floor (wac.bc_floor) above about half of the batch's lambdas.
+    for (seed, act, floor) in [
+        (1, Activation::Tanh, 0.0),
+        (2, Activation::Relu, 0.0),
+        (3, Activation::Tanh, 0.5),
     ] {
         let (mut ac, batch) = small_learner(seed, act, 6);
-        let bc = Some(BcTerm { weight: 0.7 });
+        let bc = Some(BcTerm { weight: 0.7, floor });
         let (_, grad) = ac.actor_loss_grad(&batch, bc);
         let grad = grad.to_vec();
         let (plain_loss, plain) = ac.actor_loss_grad(&batch, None);
@@ -225,7 +226,7 @@ fn actor_loss_gradient_with_bc_term_matches_finite_differences() {
             grad.iter().zip(&plain).any(|(g, p)| (g - p).abs() > 1e-3),
             "the BC term changes the gradient"
         );
-        let (zero_loss, zero) = ac.actor_loss_grad(&batch, Some(BcTerm { weight: 0.0 }));
+        let (zero_loss, zero) = ac.actor_loss_grad(&batch, Some(BcTerm { weight: 0.0, floor }));
         assert_eq!((zero_loss, zero.to_vec()), (plain_loss, plain));
         let mut p = ac.actor.params().to_vec();
         for (i, g) in grad.iter().enumerate() {

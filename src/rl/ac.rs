@@ -808,7 +808,10 @@ mod tests {
                 b.terminated[j] = f32::from(j % 9 == 0);
                 b.lambda[j] = (j % 3) as f32 * 0.4;
             }
-            let bc = Some(BcTerm { weight: 0.7 });
+            let bc = Some(BcTerm {
+                weight: 0.7,
+                floor: 0.0,
+            });
             let (mut jobs, mut kernels) = (start.clone(), start.clone());
             for _ in 0..3 {
                 let mut y = vec![0.0; n];
