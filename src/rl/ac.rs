@@ -85,6 +85,14 @@ pub struct BcTerm {
     pub floor: f64,
 }
 
+impl BcTerm {
+    /// The weight of a sample whose stored blend weight is `lambda`: max(lambda, floor).
+    fn sample_weight<T: Float>(&self, lambda: T) -> T {
+        let floor = T::of_f64(self.floor);
+        if lambda < floor { floor } else { lambda }
+    }
+}
+
 /// What one whole update reports.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct UpdateStats {
@@ -367,9 +375,9 @@ impl<T: Float> ActorCritic<T> {
                 ctape.dq_cols(r.clone()).fill(minus_inv_n);
                 let da = col_block(sda, ad, r.clone());
                 critic.backward_cols_action(ctape, r.clone(), da);
-                if bc.is_some() {
+                if let Some(bc) = bc {
                     for (k, jj) in r.clone().enumerate() {
-                        let lam = batch.lambda[jj];
+                        let lam = bc.sample_weight(batch.lambda[jj]);
                         for c in 0..ad {
                             let d = mu[k * ad + c] - batch.a_w[(c, jj)];
                             da[k * ad + c] += scale * lam * d;
@@ -387,7 +395,7 @@ impl<T: Float> ActorCritic<T> {
             let mu = self.ws.atape.output();
             let mut sum = 0.0;
             for j in 0..n {
-                let lam = batch.lambda[j];
+                let lam = bc.sample_weight(batch.lambda[j]);
                 for c in 0..ad {
                     let d = mu[(c, j)] - batch.a_w[(c, j)];
                     sum += (lam * d * d).as_f64();
@@ -436,14 +444,9 @@ impl<T: Float> ActorCritic<T> {
                 "BC term: lambda or a_w has the wrong shape"
             );
             let scale = T::of_f64(2.0 * bc.weight * inv_n);
-            let floor = T::of_f64(bc.floor);
             let mut sum = 0.0;
             for j in 0..n {
-                let lam = if batch.lambda[j] < floor {
-                    floor
-                } else {
-                    batch.lambda[j]
-                };
+                let lam = bc.sample_weight(batch.lambda[j]);
                 for c in 0..mu.nrows() {
                     let d = mu[(c, j)] - batch.a_w[(c, j)];
                     sum += (lam * d * d).as_f64();
@@ -808,9 +811,10 @@ mod tests {
                 b.terminated[j] = f32::from(j % 9 == 0);
                 b.lambda[j] = (j % 3) as f32 * 0.4;
             }
+            // The floor is above a third of the lambdas (those at 0).
             let bc = Some(BcTerm {
                 weight: 0.7,
-                floor: 0.0,
+                floor: 0.3,
             });
             let (mut jobs, mut kernels) = (start.clone(), start.clone());
             for _ in 0..3 {
