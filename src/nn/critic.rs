@@ -373,6 +373,20 @@ impl<T: Float> Critic<T> {
         );
     }
 
+    /// The output layer's backward pass of one part's columns: dL/dQ (`dq`, 1 x m) through
+    /// the identity output into the joint layer's output gradient `dj` (joint width x m).
+    fn output_backward_cols(&self, q: &[T], dq: &mut [T], dj: &mut [T]) {
+        let m = q.len();
+        dense_backward_cols(
+            &self.params[..],
+            self.out,
+            Activation::Identity,
+            Mat::col_major(q, 1, m),
+            MatMut::col_major(dq, 1, m),
+            Some(MatMut::col_major(dj, self.spec.joint_width, m)),
+        );
+    }
+
     /// The column-wise part of the backward pass for the parameter gradient, batch columns
     /// `r`, on this thread, after [`Critic::forward_cols`] of those columns and with dL/dQ in
     /// [`CriticTape::dq_cols`]: the pre-activation gradients of the joint layer and of both
@@ -387,14 +401,7 @@ impl<T: Float> Critic<T> {
         let m = q.len();
         let (hw, jw) = (self.joint.inp, self.spec.joint_width);
         let p = &self.params[..];
-        dense_backward_cols(
-            p,
-            self.out,
-            Activation::Identity,
-            Mat::col_major(q, 1, m),
-            MatMut::col_major(dq, 1, m),
-            Some(MatMut::col_major(&mut dj[..], jw, m)),
-        );
+        self.output_backward_cols(q, dq, dj);
         dense_backward_cols(
             p,
             self.joint,
@@ -430,14 +437,7 @@ impl<T: Float> Critic<T> {
         );
         let hw = sw + aw;
         let p = &self.params[..];
-        dense_backward_cols(
-            p,
-            self.out,
-            Activation::Identity,
-            Mat::col_major(q, 1, m),
-            MatMut::col_major(dq, 1, m),
-            Some(MatMut::col_major(&mut dj[..], jw, m)),
-        );
+        self.output_backward_cols(q, dq, dj);
         dense_backward_cols(
             p,
             self.joint,
