@@ -91,6 +91,19 @@ impl BcTerm {
         let floor = T::of_f64(self.floor);
         if lambda < floor { floor } else { lambda }
     }
+
+    /// The term's value for the actor's outputs `mu` (act_dim x n) on `batch`.
+    fn loss<T: Float>(&self, mu: &DMatrix<T>, batch: &Minibatch<T>) -> f64 {
+        let mut sum = 0.0;
+        for j in 0..mu.ncols() {
+            let lam = self.sample_weight(batch.lambda[j]);
+            for c in 0..mu.nrows() {
+                let d = mu[(c, j)] - batch.a_w[(c, j)];
+                sum += (lam * d * d).as_f64();
+            }
+        }
+        self.weight * sum * (1.0 / mu.ncols() as f64)
+    }
 }
 
 /// What one whole update reports.
@@ -392,16 +405,7 @@ impl<T: Float> ActorCritic<T> {
         self.mean_q_pi = qsum * inv_n;
         let mut loss = -self.mean_q_pi;
         if let Some(bc) = bc {
-            let mu = self.ws.atape.output();
-            let mut sum = 0.0;
-            for j in 0..n {
-                let lam = bc.sample_weight(batch.lambda[j]);
-                for c in 0..ad {
-                    let d = mu[(c, j)] - batch.a_w[(c, j)];
-                    sum += (lam * d * d).as_f64();
-                }
-            }
-            self.bc_loss = bc.weight * sum * inv_n;
+            self.bc_loss = bc.loss(self.ws.atape.output(), batch);
             loss += self.bc_loss;
         } else {
             self.bc_loss = 0.0;
@@ -444,16 +448,13 @@ impl<T: Float> ActorCritic<T> {
                 "BC term: lambda or a_w has the wrong shape"
             );
             let scale = T::of_f64(2.0 * bc.weight * inv_n);
-            let mut sum = 0.0;
             for j in 0..n {
                 let lam = bc.sample_weight(batch.lambda[j]);
                 for c in 0..mu.nrows() {
-                    let d = mu[(c, j)] - batch.a_w[(c, j)];
-                    sum += (lam * d * d).as_f64();
-                    self.ws.da[(c, j)] += scale * lam * d;
+                    self.ws.da[(c, j)] += scale * lam * (mu[(c, j)] - batch.a_w[(c, j)]);
                 }
             }
-            self.bc_loss = bc.weight * sum * inv_n;
+            self.bc_loss = bc.loss(mu, batch);
             loss += self.bc_loss;
         } else {
             self.bc_loss = 0.0;
