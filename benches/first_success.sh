@@ -11,6 +11,7 @@
 # cpu_s is the process's user + system CPU time (`/usr/bin/time`); with one thread it is the
 # training thread's CPU time to the first success (plus the start-up and the evaluations).
 # `wac-no-bc` is the default WAC with wac.bc_weight=0 (the paper's WAC, EXPERIMENTS.md).
+# Every run has `--threads ${THREADS:-1}` (the issue's goal is for one core).
 set -euo pipefail
 wac=$1 out=$2 name=$3 sets=$4
 algos=${5:-ddpg qac wac-no-bc}
@@ -20,7 +21,7 @@ work=$(mktemp -d)
 for algo in $algos; do
   for seed in $seeds; do
     args=(train --seed "$seed" --steps 300000 -q --no-report --out "$work/run"
-          --set train.stop_after_successes=1)
+          --threads "${THREADS:-1}" --set train.stop_after_successes=1)
     case $algo in
       wac-no-bc) args+=(--algo wac --set wac.bc_weight=0.0) ;;
       *) args+=(--algo "$algo") ;;

@@ -88,6 +88,8 @@ pub struct ActionMapper {
     v_max: f64,
     half_range: f64,
     hover: f64,
+    /// Coefficient of the `hover` map's cubic tail, S - s (0: linear).
+    cubic: f64,
 }
 
 impl ActionMapper {
@@ -99,6 +101,7 @@ impl ActionMapper {
             v_max: airframe.command_range().1,
             half_range: 0.5 * (airframe.command_range().1 - airframe.command_range().0),
             hover: airframe.hover_command(),
+            cubic: 0.0,
         }
     }
 
@@ -108,6 +111,7 @@ impl ActionMapper {
         let mut m = ActionMapper::new(task.action_map, airframe);
         if task.action_span > 0.0 && task.action_map == ActionMap::Hover {
             m.half_range = task.action_span;
+            m.cubic = (task.action_span_max - task.action_span).max(0.0);
         }
         m
     }
@@ -117,7 +121,7 @@ impl ActionMapper {
     pub fn to_volts(&self, a: f64) -> f64 {
         let u = match self.map {
             ActionMap::Parl => self.v_min + (a + 1.0) * self.half_range,
-            ActionMap::Hover => self.hover + a * self.half_range,
+            ActionMap::Hover => self.hover + a * (self.half_range + self.cubic * a * a),
         };
         u.max(self.v_min).min(self.v_max)
     }
@@ -127,6 +131,9 @@ impl ActionMapper {
     pub fn to_action(&self, u: f64) -> f64 {
         let a = match self.map {
             ActionMap::Parl => (u - self.v_min) / self.half_range - 1.0,
+            ActionMap::Hover if self.cubic > 0.0 => {
+                solve_cubic_tail(self.cubic, self.half_range, u - self.hover)
+            }
             ActionMap::Hover => (u - self.hover) / self.half_range,
         };
         a.clamp(-1.0, 1.0)
@@ -144,15 +151,29 @@ impl ActionMapper {
         u.map(|x| self.to_action(x))
     }
 
-    /// Volts per unit of normalised action (the slope of the map, (U_max - U_min)/2).
-    pub fn volts_per_unit(&self) -> f64 {
-        self.half_range
+    /// Volts per unit of normalised action at `a` (the slope dU/da of the map: (U_max -
+    /// U_min)/2 for `parl`, s + 3 (S - s) a^2 for `hover`).
+    #[inline]
+    pub fn volts_per_unit_at(&self, a: f64) -> f64 {
+        match self.map {
+            ActionMap::Parl => self.half_range,
+            ActionMap::Hover => self.half_range + 3.0 * self.cubic * a * a,
+        }
     }
 
     /// The normalised action that holds the hover voltage.
     pub fn hover_action(&self) -> f64 {
         self.to_action(self.hover)
     }
+}
+
+/// The real root a of c a^3 + s a = d (c, s > 0: the map is strictly increasing, so there is
+/// exactly one), by Cardano's formula for the depressed cubic a^3 + p a + q = 0.
+fn solve_cubic_tail(c: f64, s: f64, d: f64) -> f64 {
+    let p = s / c;
+    let q = -d / c;
+    let r = (0.25 * q * q + p * p * p / 27.0).sqrt();
+    (-0.5 * q + r).cbrt() + (-0.5 * q - r).cbrt()
 }
 
 /// What one step of the task returns.
@@ -368,6 +389,48 @@ mod tests {
         for x in [-0.6, -0.3, 0.0, 0.4, 0.9] {
             assert!((m.to_action(m.to_volts(x)) - x).abs() < 1e-12);
             assert!((h.to_action(h.to_volts(x)) - x).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn the_cubic_tail_keeps_the_slope_at_hover_and_reaches_the_span_max() {
+        let a = Config::embedded().airframe;
+        let mut task = Config::embedded().task;
+        task.action_map = ActionMap::Hover;
+        task.action_span = 1.86;
+        task.action_span_max = 4.8;
+        let m = ActionMapper::for_task(&task, &a);
+        let h = a.hover_voltage();
+        // U = U_h + 1.86 a + 2.94 a^3, by hand at a few points.
+        assert!((m.to_volts(0.0) - h).abs() < 1e-12);
+        assert!((m.to_volts(1.0) - (h + 4.8)).abs() < 1e-12);
+        assert!((m.to_volts(-1.0) - (h - 4.8)).abs() < 1e-12);
+        assert!((m.to_volts(0.5) - (h + 0.93 + 2.94 * 0.125)).abs() < 1e-12);
+        assert!((m.volts_per_unit_at(0.0) - 1.86).abs() < 1e-12);
+        assert!((m.volts_per_unit_at(-0.5) - (1.86 + 3.0 * 2.94 * 0.25)).abs() < 1e-12);
+        // Slope against a central difference, and the inverse round trip.
+        for x in [-0.97, -0.6, -0.3, -1e-4, 0.0, 0.2, 0.55, 0.99] {
+            assert!(
+                (m.to_action(m.to_volts(x)) - x).abs() < 1e-12,
+                "round trip at {x}"
+            );
+            let e = 1e-6;
+            let fd = (m.to_volts(x + e) - m.to_volts(x - e)) / (2.0 * e);
+            assert!((fd - m.volts_per_unit_at(x)).abs() < 1e-6, "slope at {x}");
+        }
+        // Beyond the reach: clipped to [-1, 1]; a 0 tail is the linear map, bit for bit.
+        assert_eq!(m.to_action(h + 6.0), 1.0);
+        assert_eq!(m.to_action(h - 6.0), -1.0);
+        task.action_span_max = 0.0;
+        let lin = ActionMapper::for_task(&task, &a);
+        task.action_span_max = 1.86;
+        let same = ActionMapper::for_task(&task, &a);
+        for x in [-0.7, 0.1, 0.8] {
+            assert_eq!(lin.to_volts(x).to_bits(), same.to_volts(x).to_bits());
+            assert_eq!(
+                lin.to_action(lin.to_volts(x)),
+                same.to_action(same.to_volts(x))
+            );
         }
     }
 

@@ -225,6 +225,40 @@ mod tests {
     }
 
     #[test]
+    fn the_cubic_tail_needs_the_hover_map_and_a_reach_above_the_span() {
+        let build = |sets: &[&str]| {
+            let mut b = ConfigBuilder::new();
+            for s in sets {
+                b.set(s).unwrap();
+            }
+            b.build().map_err(|e| e.to_string())
+        };
+        let e = build(&["task.action_span_max=4"]).unwrap_err();
+        assert!(
+            e.contains("task.action_span_max = 4: applies to task.action_map = \"hover\""),
+            "{e}"
+        );
+        let e = build(&[
+            "task.action_map=hover",
+            "task.action_span=2",
+            "task.action_span_max=1.5",
+        ])
+        .unwrap_err();
+        assert!(
+            e.contains("task.action_span_max = 1.5: must be at least task.action_span"),
+            "{e}"
+        );
+        let e = build(&["task.action_map=hover", "task.action_span_max=3"]).unwrap_err();
+        assert!(e.contains("task.action_span_max = 3"), "{e}");
+        let c = build(&[
+            "task.action_map=hover",
+            "task.action_span=1.86",
+            "task.action_span_max=4.8",
+        ]);
+        assert_eq!(c.unwrap().task.action_span_max, 4.8);
+    }
+
+    #[test]
     fn errors_name_origin_key_and_value() {
         let mut b = ConfigBuilder::new();
         let e = b.set("airframe.mas=1").unwrap_err().to_string();

@@ -48,6 +48,11 @@ pub struct TaskConfig {
     /// Half-width of the `hover` map, in command units: U = U_hover + action_span a (0: half
     /// the command range, (U_max - U_min) / 2). Unused by the `parl` map.
     pub action_span: f64,
+    /// Reach of the `hover` map at |a| = 1, in command units (0: `action_span`, the linear
+    /// map). Above `action_span` the map gains a cubic tail, U = U_hover + s a + (S - s) a^3
+    /// (s = action_span, S = action_span_max): the slope at hover stays s (fine control and
+    /// small exploration noise there) while the ends reach the PID's recovery commands.
+    pub action_span_max: f64,
 }
 
 impl TaskConfig {
@@ -69,5 +74,20 @@ impl TaskConfig {
         v.finite("task.band_reward", self.band_reward);
         v.finite("task.height_penalty_floor", self.height_penalty_floor);
         v.nonneg("task.action_span", self.action_span);
+        v.nonneg("task.action_span_max", self.action_span_max);
+        if self.action_span_max > 0.0 {
+            v.check(
+                "task.action_span_max",
+                self.action_span_max,
+                self.action_map == ActionMap::Hover,
+                "applies to task.action_map = \"hover\" only (0: off)",
+            );
+            v.check(
+                "task.action_span_max",
+                self.action_span_max,
+                self.action_span > 0.0 && self.action_span_max >= self.action_span,
+                "must be at least task.action_span (and task.action_span set above 0)",
+            );
+        }
     }
 }

@@ -147,6 +147,7 @@ pub fn ignored_keys(config: &Config, trained: &Config) -> Vec<&'static str> {
         network.watcher_hidden,
         task.action_map,
         task.action_span,
+        task.action_span_max,
     );
     keys
 }

@@ -195,7 +195,6 @@ impl Watcher {
         let (mean_q, dq_da) = ac.critic_action_grad(s, &self.ws_aw);
         // Chain: dL/do_g = sum_i (-dQ/da_i / n) (da_i/dU_i) (dU_i/dK_g) (dK_g/do_g).
         let nominal = self.nominal.adjustable();
-        let da_du = 1.0 / self.mapper.volts_per_unit();
         for j in 0..n {
             for g in 0..N_ADJUSTABLE {
                 let t = out[(g, j)].as_f64().tanh();
@@ -203,6 +202,8 @@ impl Watcher {
                 let mut acc = 0.0;
                 for i in 0..ACT_DIM {
                     if !self.ws_sat[j][i] {
+                        let da_du =
+                            1.0 / self.mapper.volts_per_unit_at(self.ws_aw[(i, j)].as_f64());
                         acc += -dq_da[(i, j)].as_f64() / n as f64 * da_du * self.ws_jac[j][i][g];
                     }
                 }
