@@ -182,7 +182,7 @@ fn a_weights_file_of_any_name_loads_and_eval_names_the_keys_it_ignores() {
         "--set",
         "network.activation=relu",
         "--set",
-        "task.action_map=hover",
+        "task.action_map=parl",
     ]);
     let t = text(&o);
     assert!(o.status.success(), "{t}");

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 /// 100, a ring of 300 transitions (so segments wrap over and are pruned), one evaluation
 /// episode.
 const STEPS: &str = "1200";
-const SETS: [&str; 9] = [
+const SETS: [&str; 10] = [
     "train.learning_starts=150",
     "train.batch_size=32",
     "train.buffer_capacity=300",
@@ -24,6 +24,7 @@ const SETS: [&str; 9] = [
     "wac.withdraw_step=500",
     "wac.bc_weight=0.5",
     "wac.finetune=true",
+    "observation.layout=rlschool", // the gain net's fine-tuning reads 16 values only
     "train.algo=wac",
 ];
 

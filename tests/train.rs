@@ -24,6 +24,8 @@ fn tiny(algo: &str, steps: u64, extra: &[&str]) -> Config {
         "wac.withdraw_step=500".into(),
         "wac.bc_weight=0.5".into(),
         "wac.finetune=true".into(),
+        // The gain net's fine-tuning reads the 16 sensor values only.
+        "observation.layout=rlschool".into(),
     ] {
         b.set(&s).unwrap();
     }
@@ -69,7 +71,10 @@ use common::without_wall_column;
 fn smoke_every_algorithm() {
     for algo in ["qac", "ddpg", "wac"] {
         let dir = tempfile::tempdir().unwrap();
-        let out = run(&tiny(algo, 600, &[]), dir.path());
+        // Short episodes, so that some end within 600 steps (the hover map's untrained actor
+        // hovers rather than crashes).
+        let config = tiny(algo, 600, &["task.episode_steps=300"]);
+        let out = run(&config, dir.path());
         let s = &out.summary;
         assert_eq!((s.algo.as_str(), s.steps), (algo, 600));
         assert!(s.updates >= 400, "{algo}: {} updates", s.updates);
@@ -148,7 +153,7 @@ fn smoke_every_algorithm() {
         // The resolved config in the run folder reproduces the run's config.
         let mut b = ConfigBuilder::new();
         b.overlay_file(&dir.path().join("config.toml")).unwrap();
-        assert_eq!(b.build().unwrap(), tiny(algo, 600, &[]));
+        assert_eq!(b.build().unwrap(), config);
     }
 }
 

@@ -225,7 +225,7 @@ mod tests {
     }
 
     #[test]
-    fn the_cubic_tail_needs_the_hover_map_and_a_reach_above_the_span() {
+    fn the_cubic_tail_needs_a_reach_above_the_span() {
         let build = |sets: &[&str]| {
             let mut b = ConfigBuilder::new();
             for s in sets {
@@ -233,11 +233,8 @@ mod tests {
             }
             b.build().map_err(|e| e.to_string())
         };
-        let e = build(&["task.action_span_max=4"]).unwrap_err();
-        assert!(
-            e.contains("task.action_span_max = 4: applies to task.action_map = \"hover\""),
-            "{e}"
-        );
+        // Unused (and not refused) with the parl map, as task.action_span.
+        assert!(build(&["task.action_map=parl", "task.action_span_max=4"]).is_ok());
         let e = build(&[
             "task.action_map=hover",
             "task.action_span=2",
@@ -248,7 +245,12 @@ mod tests {
             e.contains("task.action_span_max = 1.5: must be at least task.action_span"),
             "{e}"
         );
-        let e = build(&["task.action_map=hover", "task.action_span_max=3"]).unwrap_err();
+        let e = build(&[
+            "task.action_map=hover",
+            "task.action_span=0",
+            "task.action_span_max=3",
+        ])
+        .unwrap_err();
         assert!(e.contains("task.action_span_max = 3"), "{e}");
         let c = build(&[
             "task.action_map=hover",

@@ -70,12 +70,13 @@ pub const AIRFRAMES: [(&str, &str); 2] = [
 ];
 
 /// The presets of `configs/`, embedded: `--config NAME` uses one when no file NAME exists.
-pub const PRESETS: [(&str, &str); 5] = [
+pub const PRESETS: [(&str, &str); 6] = [
     ("wac", DEFAULT_TOML),
     ("ddpg", include_str!("../../configs/ddpg.toml")),
     ("qac", include_str!("../../configs/qac.toml")),
     ("paper", include_str!("../../configs/paper.toml")),
     ("teacher", include_str!("../../configs/teacher.toml")),
+    ("classic", include_str!("../../configs/classic.toml")),
 ];
 
 /// The text of preset `name`, a configuration or an airframe preset (also accepts
@@ -195,33 +196,58 @@ mod tests {
     }
 
     #[test]
-    fn every_preset_is_valid_and_teacher_is_the_benchmarked_set_up() {
+    fn every_preset_is_valid_and_the_benchmarked_set_ups_are_what_they_say() {
         for (name, text) in PRESETS {
             let mut b = ConfigBuilder::new();
             b.overlay_str(text, name).unwrap();
             b.build().unwrap_or_else(|e| panic!("preset {name}: {e}"));
         }
-        // `--config teacher` trains what configs/experiments/quality.toml benchmarks as its
-        // "teacher" ablation (the numbers of EXPERIMENTS.md), key for key.
+        // The quality benchmark's ablation `name` (configs/experiments/quality.toml, the numbers
+        // of EXPERIMENTS.md), built over the defaults.
+        let quality = include_str!("../../configs/experiments/quality.toml");
+        let ablation = |name: &str| {
+            let mut bench = ConfigBuilder::new();
+            bench.overlay_str(quality, "quality.toml").unwrap();
+            let e = bench.build().unwrap().experiment;
+            let a = e.ablation.iter().find(|a| a.name == name).unwrap().clone();
+            for s in &a.set {
+                bench.set(s).unwrap();
+            }
+            bench.build().unwrap()
+        };
+        let same = |p: &Config, b: &Config, what: &str| {
+            assert_eq!(p.task, b.task, "{what}");
+            assert_eq!(p.observation, b.observation, "{what}");
+            assert_eq!(p.wac, b.wac, "{what}");
+            assert_eq!(p.train.shaping, b.train.shaping, "{what}");
+            assert_eq!(p.train.randomize, b.train.randomize, "{what}");
+            assert_eq!(p.network, b.network, "{what}");
+        };
+        // The built-in default is the benchmark's "teacher-tail", key for key.
+        same(&Config::embedded(), &ablation("teacher-tail"), "default");
+        // `--config teacher` is its "teacher" (the linear map), not the default.
         let mut preset = ConfigBuilder::new();
         preset
             .overlay_str(preset_text("teacher"), "teacher")
             .unwrap();
-        let quality = include_str!("../../configs/experiments/quality.toml");
-        let mut bench = ConfigBuilder::new();
-        bench.overlay_str(quality, "quality.toml").unwrap();
-        let e = bench.build().unwrap().experiment;
-        let teacher = e.ablation.iter().find(|a| a.name == "teacher").unwrap();
-        for s in &teacher.set {
-            bench.set(s).unwrap();
-        }
-        let (p, b) = (preset.build().unwrap(), bench.build().unwrap());
-        assert_eq!(p.task, b.task);
-        assert_eq!(p.observation, b.observation);
-        assert_eq!(p.wac, b.wac);
-        assert_eq!(p.train.shaping, b.train.shaping);
-        assert_eq!(p.network, b.network);
-        assert_ne!(p.wac, Config::embedded().wac, "not the default");
+        let p = preset.build().unwrap();
+        same(&p, &ablation("teacher"), "teacher");
+        assert_ne!(p.task, Config::embedded().task, "not the default");
+        // `--config classic` is the old default: the task, observation, shaping and BC term of
+        // the paper's set-up but for the BC weight.
+        let mut classic = ConfigBuilder::new();
+        classic
+            .overlay_str(preset_text("classic"), "classic")
+            .unwrap();
+        let c = classic.build().unwrap();
+        let mut paper = ConfigBuilder::new();
+        paper.overlay_str(preset_text("paper"), "paper").unwrap();
+        let pp = paper.build().unwrap();
+        assert_eq!(c.task, pp.task);
+        assert_eq!(c.observation, pp.observation);
+        assert_eq!(c.train.shaping, pp.train.shaping);
+        assert_eq!((c.wac.bc_weight, c.wac.bc_floor), (1.0, 0.0));
+        assert_eq!(c.task.action_map, ActionMap::Parl);
     }
 
     fn preset_text(name: &str) -> &'static str {

@@ -52,6 +52,7 @@ pub struct TaskConfig {
     /// map). Above `action_span` the map gains a cubic tail, U = U_hover + s a + (S - s) a^3
     /// (s = action_span, S = action_span_max): the slope at hover stays s (fine control and
     /// small exploration noise there) while the ends reach the PID's recovery commands.
+    /// Unused by the `parl` map.
     pub action_span_max: f64,
 }
 
@@ -75,13 +76,7 @@ impl TaskConfig {
         v.finite("task.height_penalty_floor", self.height_penalty_floor);
         v.nonneg("task.action_span", self.action_span);
         v.nonneg("task.action_span_max", self.action_span_max);
-        if self.action_span_max > 0.0 {
-            v.check(
-                "task.action_span_max",
-                self.action_span_max,
-                self.action_map == ActionMap::Hover,
-                "applies to task.action_map = \"hover\" only (0: off)",
-            );
+        if self.action_span_max > 0.0 && self.action_map == ActionMap::Hover {
             v.check(
                 "task.action_span_max",
                 self.action_span_max,

@@ -546,7 +546,7 @@ fn eval_names_the_network_and_action_map_keys_it_ignores() {
     let c = config(&[
         "network.activation=relu",
         "network.actor_hidden=[8]",
-        "task.action_map=hover",
+        "task.action_map=parl",
         "task.band=0.3",
     ]);
     assert_eq!(

@@ -273,8 +273,13 @@ pub(crate) mod testing {
     use crate::train::env::TrainEnv;
 
     /// The built-in configuration with `algo`, a small batch and these `--set` overrides.
+    /// The configuration of these unit tests: the classic set-up (`configs/classic.toml`:
+    /// PARL's map, 16 observation values, no shaping, BC weight 1 without a floor), the mechanism
+    /// the tests were written for, then `algo`, batch 16 and `extra`.
     pub fn config(algo: &str, extra: &[&str]) -> Config {
         let mut b = ConfigBuilder::new();
+        b.overlay_str(crate::config::preset("classic").unwrap(), "classic")
+            .unwrap();
         b.set(&format!("train.algo={algo}")).unwrap();
         b.set("train.batch_size=16").unwrap();
         for s in extra {

@@ -267,7 +267,7 @@ mod tests {
         use crate::rl::ac::ActorCritic;
         use crate::rl::learner::{actor_spec, critic_spec};
         use crate::rl::replay::Transition;
-        let config = Config::embedded();
+        let config = crate::rl::learner::testing::config("wac", &[]);
         let mut rng = seeding::stream(3, "ft");
         let mut w = Watcher::new(&config, &mut rng);
         // Give the gain net a non-zero output layer so every multiplier moves.

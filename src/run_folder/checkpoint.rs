@@ -933,7 +933,7 @@ mod tests {
         for (set, section) in [
             ("airframe.mass=0.6", "[airframe]"),
             ("task.band=0.3", "[task]"),
-            ("observation.layout=extended", "[observation]"),
+            ("observation.layout=rlschool", "[observation]"),
         ] {
             let mut b = ConfigBuilder::new();
             b.set(set).unwrap();

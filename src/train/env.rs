@@ -177,8 +177,12 @@ mod tests {
     use crate::config::ConfigBuilder;
     use crate::sim::V3;
 
+    /// A training environment of the classic set-up (PARL's map, no shaping: what these tests
+    /// were written for) with `set` on top.
     fn env(set: &[&str]) -> TrainEnv {
         let mut b = ConfigBuilder::new();
+        b.overlay_str(crate::config::preset("classic").unwrap(), "classic")
+            .unwrap();
         for s in set {
             b.set(s).unwrap();
         }
