@@ -64,7 +64,7 @@ pub enum Command {
 #[derive(Debug, Args, Clone, Default)]
 pub struct ConfigArgs {
     /// A TOML file overriding the built-in defaults (only the keys it sets change), or the
-    /// name of a built-in preset: wac, ddpg, qac, paper.
+    /// name of a built-in preset: wac, ddpg, qac, paper, teacher, td3.
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
     /// An airframe: a built-in preset (crazyflie, iris; docs/airframes.md) or a TOML file
@@ -1223,7 +1223,7 @@ mod tests {
 
     #[test]
     fn algo_values_are_the_config_s() {
-        for a in [Algo::Qac, Algo::Ddpg, Algo::Wac] {
+        for a in [Algo::Qac, Algo::Ddpg, Algo::Wac, Algo::Td3] {
             let Command::Train(t) = parse(&["train", "--algo", a.name()]) else {
                 unreachable!()
             };
@@ -1279,7 +1279,7 @@ mod tests {
         };
         let e = error(a.config());
         assert!(
-            e.contains("--config papr: no such file and no built-in preset of that name (built-in: wac, ddpg, qac, paper, teacher)"),
+            e.contains("--config papr: no such file and no built-in preset of that name (built-in: wac, ddpg, qac, paper, teacher, td3)"),
             "{e}"
         );
     }

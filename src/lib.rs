@@ -19,7 +19,7 @@
 //! * control: [`pid`] (the cascaded hover PID that the watcher wraps), [`nn`] (hand-written
 //!   networks, Adam, weights on disk, inference), [`policy`] (what flies: an actor or the PID);
 //! * learning: [`rl`] (replay, noise, the blend schedule, the watcher, the actor-critic update
-//!   and the learners QAC, DDPG and WAC), [`run_folder`] (every file of a training run:
+//!   and the learners QAC, DDPG, WAC and TD3), [`run_folder`] (every file of a training run:
 //!   rows, summary, checkpoints);
 //! * running: [`eval`] (seeded rollouts, hover metrics, disturbance scenarios, the report),
 //!   [`train`] (the training loop), [`report`] (`wac report`: training figures and summary of

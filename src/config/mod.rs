@@ -8,7 +8,7 @@
 //! starts. Error messages name the layer (file), the key and the value, and say what is allowed.
 //!
 //! One file per section (or group): `airframe`, `task`, `pid`, `train`, `network`, `noise`,
-//! `wac`, `observation`, `fly` (`[fly]` and `[sitl]`), `eval`, `experiment`; each defines its section's types
+//! `wac`, `td3`, `observation`, `fly` (`[fly]` and `[sitl]`), `eval`, `experiment`; each defines its section's types
 //! and validation, with its tests beside it. `builder` is the layered loading, `validate` the
 //! problem collector. A new section: a file, a field of [`Config`], a table in
 //! `configs/wac.toml`, a `validate` call in [`Config::validate`].
@@ -26,6 +26,7 @@ mod observation;
 mod pid;
 mod px4;
 mod task;
+mod td3;
 mod train;
 mod validate;
 mod wac;
@@ -49,6 +50,7 @@ pub use observation::{ObsLayout, ObservationConfig};
 pub use pid::{PidConfig, PidGains};
 pub use px4::{FailsafeAction, LinkKind, Px4Config};
 pub use task::{ActionMap, TaskConfig};
+pub use td3::Td3Config;
 pub use train::{Algo, ReplayCheckpoint, ShapingConfig, TrainConfig};
 pub use validate::{Validator, is_name};
 pub use wac::{BcAfterWithdrawal, Decay, WacConfig};
@@ -70,12 +72,13 @@ pub const AIRFRAMES: [(&str, &str); 2] = [
 ];
 
 /// The presets of `configs/`, embedded: `--config NAME` uses one when no file NAME exists.
-pub const PRESETS: [(&str, &str); 5] = [
+pub const PRESETS: [(&str, &str); 6] = [
     ("wac", DEFAULT_TOML),
     ("ddpg", include_str!("../../configs/ddpg.toml")),
     ("qac", include_str!("../../configs/qac.toml")),
     ("paper", include_str!("../../configs/paper.toml")),
     ("teacher", include_str!("../../configs/teacher.toml")),
+    ("td3", include_str!("../../configs/td3.toml")),
 ];
 
 /// The text of preset `name`, a configuration or an airframe preset (also accepts
@@ -122,6 +125,8 @@ pub struct Config {
     pub noise: NoiseConfig,
     /// The watcher and its blend schedule.
     pub wac: WacConfig,
+    /// TD3's target policy smoothing.
+    pub td3: Td3Config,
     /// `wac fly`: the flight loop's addresses, rates, modes and failsafes.
     pub fly: FlyConfig,
     /// `wac sitl`: the simulated vehicle and its fault injection.
@@ -164,6 +169,7 @@ impl Config {
         self.network.validate(&mut v);
         self.noise.validate(&mut v);
         self.wac.validate(&mut v);
+        self.td3.validate(&mut v);
         self.fly.validate(&mut v, &self.airframe);
         self.sitl.validate(&mut v, &self.airframe);
         self.px4.validate(&mut v);

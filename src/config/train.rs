@@ -16,15 +16,18 @@ pub enum Algo {
     Ddpg,
     /// DDPG plus the PID watcher and the scheduled blend.
     Wac,
+    /// TD3: DDPG with twin critics, target policy smoothing and the actor delay.
+    Td3,
 }
 
 impl Algo {
-    /// The lower-case name (`qac`, `ddpg`, `wac`).
+    /// The lower-case name (`qac`, `ddpg`, `wac`, `td3`).
     pub fn name(self) -> &'static str {
         match self {
             Algo::Qac => "qac",
             Algo::Ddpg => "ddpg",
             Algo::Wac => "wac",
+            Algo::Td3 => "td3",
         }
     }
 }
@@ -66,7 +69,7 @@ pub struct TrainConfig {
     pub buffer_capacity: usize,
     /// Discount factor.
     pub gamma: f64,
-    /// Soft target update rate (DDPG, WAC).
+    /// Soft target update rate (DDPG, WAC, TD3).
     pub tau: f64,
     /// Actor learning rate (Adam).
     pub actor_lr: f64,
@@ -79,7 +82,8 @@ pub struct TrainConfig {
     /// Gradient updates per round.
     pub updates_per_round: u32,
     /// The actor delay: the actor (and, with targets, the soft target update) steps once
-    /// every this many critic updates (TD3's policy delay; 1: after every critic update).
+    /// every this many critic updates (TD3's policy delay, which TD3 normally runs at 2: the
+    /// `td3` preset; 1: after every critic update).
     pub actor_every: u32,
     /// Treat the time limit as terminal in the TD target (PARL parity); default bootstraps.
     pub timeout_is_terminal: bool,

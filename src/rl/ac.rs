@@ -1,4 +1,4 @@
-//! The actor-critic update shared by QAC, DDPG and WAC (docs/method.md §3-§5).
+//! The actor-critic update shared by QAC, DDPG, WAC and TD3 (docs/method.md §3-§5).
 //!
 //! [`ActorCritic`] holds the actor, the critic, optional target copies of both, their two Adam
 //! states and every workspace an update needs, sized for the batch, so steady-state updates
@@ -11,9 +11,13 @@
 //!    critic, plus the optional behaviour-cloning term of docs/method.md §5.5;
 //! 4. [`ActorCritic::soft_update`]: t <- tau online + (1 - tau) t for both targets.
 //!
-//! The learners (`rl/qac.rs`, `rl/ddpg.rs`, `rl/wac.rs`) call these pieces in that order, each
-//! in its own `learn`; there is deliberately no one-call update here, so that what a test or a
-//! benchmark measures is the learners' own update. For the watcher's optional fine-tuning,
+//! The learners (`rl/qac.rs`, `rl/ddpg.rs`, `rl/wac.rs`, `rl/td3.rs`) call these pieces in that
+//! order, each in its own `learn`; there is deliberately no one-call update here, so that what a
+//! test or a benchmark measures is the learners' own update. TD3 adds a [`TwinCritic`] (Q2, its
+//! target, its Adam state) with [`ActorCritic::add_twin`]: its TD target is
+//! [`ActorCritic::td_target_twin`] (the target actor's smoothed action, the smaller of the two
+//! target critics), [`ActorCritic::twin_critic_step`] steps Q2 on the same y, and
+//! [`ActorCritic::soft_update`] moves Q2's target too. For the watcher's optional fine-tuning,
 //! [`ActorCritic::critic_action_grad`] gives dQ/da on any batch without touching the critic, and
 //! [`MlpLearner`] is a network with its own Adam state, tape and gradient buffer.
 //! A [`Minibatch`] holds samples as matrix columns.
@@ -158,6 +162,29 @@ impl<T: Float> Workspace<T> {
     }
 }
 
+/// TD3's second critic Q2 (docs/method.md §4.1): the critic's architecture with its own
+/// parameters, a target copy Q2' (hard-copied at the start), its own Adam state, and the tape
+/// and gradient buffer of its passes.
+#[derive(Clone, Debug)]
+pub struct TwinCritic<T> {
+    /// The second critic Q2.
+    pub critic: Critic<T>,
+    /// Its target Q2'.
+    pub target: Critic<T>,
+    /// Adam on Q2.
+    pub opt: Adam<T>,
+    tape: CriticTape<T>,
+    grad: Vec<T>,
+    mean_q: f64,
+}
+
+impl<T: Float> TwinCritic<T> {
+    /// Mean Q2(s, a) of the last [`ActorCritic::twin_critic_step`] (before it).
+    pub fn mean_q(&self) -> f64 {
+        self.mean_q
+    }
+}
+
 /// Actor, critic, optional targets, their optimisers and workspaces.
 #[derive(Clone, Debug)]
 pub struct ActorCritic<T> {
@@ -173,6 +200,8 @@ pub struct ActorCritic<T> {
     pub actor_opt: Adam<T>,
     /// Adam on the critic.
     pub critic_opt: Adam<T>,
+    /// TD3's second critic, its target and its optimiser (`None` but for TD3).
+    pub twin: Option<TwinCritic<T>>,
     ws: Workspace<T>,
     mean_q: f64,
     mean_q_pi: f64,
@@ -203,6 +232,7 @@ impl<T: Float> ActorCritic<T> {
             critic_target: targets.then(|| critic.clone()),
             actor_opt: Adam::new(actor.num_params(), actor_opt),
             critic_opt: Adam::new(critic.num_params(), critic_opt),
+            twin: None,
             actor,
             critic,
             ws,
@@ -213,9 +243,30 @@ impl<T: Float> ActorCritic<T> {
         }
     }
 
-    /// True if the learner has target networks (DDPG, WAC).
+    /// True if the learner has target networks (DDPG, WAC, TD3).
     pub fn has_targets(&self) -> bool {
         self.actor_target.is_some() && self.critic_target.is_some()
+    }
+
+    /// Add TD3's second critic `critic2` (its target a hard copy of it, Adam with `opt`).
+    /// Panics without target networks or if `critic2`'s architecture is not the critic's.
+    pub fn add_twin(&mut self, critic2: Critic<T>, opt: AdamConfig) {
+        assert!(
+            self.has_targets(),
+            "a twin critic needs the target networks"
+        );
+        assert!(
+            critic2.spec() == self.critic.spec(),
+            "the twin critic's architecture differs from the critic's"
+        );
+        self.twin = Some(TwinCritic {
+            target: critic2.clone(),
+            opt: Adam::new(critic2.num_params(), opt),
+            tape: critic2.tape(self.ws.n),
+            grad: vec![T::zero(); critic2.num_params()],
+            mean_q: 0.0,
+            critic: critic2,
+        });
     }
 
     /// Fill `y` (length n) with the TD targets r + gamma (1 - terminated) Q'(s2, mu'(s2)),
@@ -271,50 +322,111 @@ impl<T: Float> ActorCritic<T> {
         self.mean_y
     }
 
+    /// TD3's TD targets into `y` (length n): r + gamma (1 - terminated) min(Q1'(s2, a~),
+    /// Q2'(s2, a~)) with the smoothed target action a~ = clip(mu'(s2) + noise, -1, 1) per
+    /// component; `noise` (act_dim x n) is the smoothing noise, already clipped by the caller.
+    /// No gradient flows through y. Returns mean y. Panics without targets or a twin critic.
+    ///
+    /// One pool job, as [`ActorCritic::td_target`]: each part runs its batch columns through the
+    /// target actor and both target critics and writes their y.
+    pub fn td_target_twin(
+        &mut self,
+        batch: &Minibatch<T>,
+        gamma: f64,
+        noise: &DMatrix<T>,
+        y: &mut [T],
+    ) -> f64 {
+        let n = batch.len();
+        assert_eq!(y.len(), n, "td_target_twin: y has the wrong length");
+        let (Some(actor), Some(critic), Some(twin)) =
+            (&self.actor_target, &self.critic_target, &mut self.twin)
+        else {
+            panic!("td_target_twin without target networks and a twin critic");
+        };
+        let (od, ad) = (actor.input_dim(), actor.output_dim());
+        assert_eq!(
+            noise.shape(),
+            (ad, n),
+            "td_target_twin: the noise has the wrong shape"
+        );
+        let g = T::of_f64(gamma);
+        let (lo, hi) = (-T::one(), T::one());
+        actor.prepare(&mut self.ws.atape, n);
+        critic.prepare(&mut self.ws.ctape, n);
+        twin.target.prepare(&mut twin.tape, n);
+        let (atape, ctape, critic2, ctape2) =
+            (&self.ws.atape, &self.ws.ctape, &twin.target, &twin.tape);
+        let sy = SendPtr(y.as_mut_ptr());
+        let s2 = Mat::col_major(batch.s2.as_slice(), od, n);
+        let eps = noise.as_slice();
+        split(n, &|r| {
+            // SAFETY: the three tapes were prepared for this batch; each part has its own
+            // columns of them and of y (in bounds: y has n elements).
+            unsafe {
+                actor.forward_cols(s2.cols(r.clone()), atape, r.clone());
+                let a2 = atape.output_cols(r.clone());
+                for (a, e) in a2.iter_mut().zip(&eps[r.start * ad..r.end * ad]) {
+                    let v = *a + *e;
+                    *a = if v < lo {
+                        lo
+                    } else if v > hi {
+                        hi
+                    } else {
+                        v
+                    };
+                }
+                let a2 = Mat::col_major(&*a2, ad, r.len());
+                critic.forward_cols(s2.cols(r.clone()), a2, ctape, r.clone());
+                critic2.forward_cols(s2.cols(r.clone()), a2, ctape2, r.clone());
+                let (q1, q2) = (ctape.q_cols(r.clone()), ctape2.q_cols(r.clone()));
+                let y = range_of(sy, r.clone());
+                for (k, i) in r.enumerate() {
+                    let q = if q2[k] < q1[k] { q2[k] } else { q1[k] };
+                    y[k] = batch.r[i] + g * (T::one() - batch.terminated[i]) * q;
+                }
+            }
+        });
+        let sum: f64 = y.iter().map(|v| v.as_f64()).sum();
+        self.mean_y = sum / n as f64;
+        self.mean_y
+    }
+
     /// One Adam step of the critic on mean (Q(s, a) - y)^2; returns that loss (before the step).
     ///
     /// Two pool jobs: the forward pass, dL/dQ and the column-wise backward pass by batch
     /// columns, then the parameter gradient and Adam by rows; the same numbers as
     /// [`ActorCritic::critic_loss_grad`] then [`Adam::step`], for every thread count.
     pub fn critic_step(&mut self, batch: &Minibatch<T>, y: &[T]) -> f64 {
-        let n = batch.len();
-        assert_eq!(y.len(), n, "critic_step: y has the wrong length");
-        self.ws.ensure(n);
-        let two_over_n = T::of_f64(2.0 / n as f64);
-        let critic = &self.critic;
-        critic.prepare(&mut self.ws.ctape, n);
-        let ctape = &self.ws.ctape;
-        let (od, ad) = (critic.spec().obs_dim, critic.spec().act_dim);
-        let (s, a) = (
-            Mat::col_major(batch.s.as_slice(), od, n),
-            Mat::col_major(batch.a.as_slice(), ad, n),
-        );
-        split(n, &|r| {
-            // SAFETY: the tape was prepared for this batch; each part has its own columns.
-            unsafe {
-                critic.forward_cols(s.cols(r.clone()), a.cols(r.clone()), ctape, r.clone());
-                let (q, dq) = (ctape.q_cols(r.clone()), ctape.dq_cols(r.clone()));
-                for ((dqi, qi), yi) in dq.iter_mut().zip(q.iter()).zip(&y[r.clone()]) {
-                    *dqi = two_over_n * (*qi - *yi);
-                }
-                critic.backward_cols_params(ctape, r);
-            }
-        });
-        let (mut loss, mut qsum) = (0.0, 0.0);
-        for (q, yi) in self.ws.ctape.q().iter().zip(y) {
-            let d = *q - *yi;
-            loss += d.as_f64() * d.as_f64();
-            qsum += q.as_f64();
-        }
-        self.mean_q = qsum / n as f64;
-        self.critic.grad_step(
-            &batch.s,
-            &batch.a,
-            &self.ws.ctape,
-            &mut self.ws.cgrad,
+        self.ws.ensure(batch.len());
+        let (loss, mean_q) = regression_step(
+            &mut self.critic,
             &mut self.critic_opt,
+            &mut self.ws.ctape,
+            &mut self.ws.cgrad,
+            batch,
+            y,
         );
-        loss / n as f64
+        self.mean_q = mean_q;
+        loss
+    }
+
+    /// [`ActorCritic::critic_step`] for TD3's second critic Q2, on the same targets `y`; returns
+    /// its loss (before the step). Panics without a twin critic.
+    pub fn twin_critic_step(&mut self, batch: &Minibatch<T>, y: &[T]) -> f64 {
+        let twin = self
+            .twin
+            .as_mut()
+            .expect("twin_critic_step without a twin critic");
+        let (loss, mean_q) = regression_step(
+            &mut twin.critic,
+            &mut twin.opt,
+            &mut twin.tape,
+            &mut twin.grad,
+            batch,
+            y,
+        );
+        twin.mean_q = mean_q;
+        loss
     }
 
     /// The critic loss mean (Q(s, a) - y)^2 and its gradient (critic parameter layout), without
@@ -469,9 +581,10 @@ impl<T: Float> ActorCritic<T> {
         (loss, &self.ws.agrad)
     }
 
-    /// Soft update of both targets towards the online networks (no-op without targets).
+    /// Soft update of both targets (and TD3's Q2') towards the online networks (no-op without
+    /// targets).
     ///
-    /// One pool job for both: each part moves its own range of each network's parameters.
+    /// One pool job for all: each part moves its own range of each network's parameters.
     pub fn soft_update(&mut self, tau: f64) {
         let (Some(at), Some(ct)) = (&mut self.actor_target, &mut self.critic_target) else {
             if let Some(t) = &mut self.actor_target {
@@ -492,9 +605,20 @@ impl<T: Float> ActorCritic<T> {
             SendPtr(at.params_mut().as_mut_ptr()),
             SendPtr(ct.params_mut().as_mut_ptr()),
         );
-        let parts = soft_update_parts(ao.len() + co.len());
+        // TD3's Q2' in the same job (its architecture is the critic's: `add_twin`).
+        let (tp, to) = match &mut self.twin {
+            Some(tw) => (
+                SendPtr(tw.target.params_mut().as_mut_ptr()),
+                tw.critic.params(),
+            ),
+            None => (SendPtr(std::ptr::NonNull::dangling().as_ptr()), &[][..]),
+        };
+        let parts = soft_update_parts(ao.len() + co.len() + to.len());
         run_parts(parts, &|part| {
-            for (t, o) in [(ap, ao), (cp, co)] {
+            for (t, o) in [(ap, ao), (cp, co), (tp, to)] {
+                if o.is_empty() {
+                    continue;
+                }
                 let r = part_range(o.len(), parts, part);
                 // SAFETY: each part has its own range of each target (as long as the online
                 // network, checked by the architectures above).
@@ -544,7 +668,8 @@ impl<T: Float> ActorCritic<T> {
     }
 
     /// Write every network and optimiser state into `set`: `actor`, `critic`, `actor_target`,
-    /// `critic_target` (when present), `actor_adam`, `critic_adam`.
+    /// `critic_target` (when present), `actor_adam`, `critic_adam`, and TD3's `critic2`,
+    /// `critic2_target`, `critic2_adam` (with a twin critic).
     pub fn save_to(&self, set: &mut TensorSet) -> Result<()> {
         self.actor.save_to(set, "actor")?;
         self.critic.save_to(set, "critic")?;
@@ -557,7 +682,13 @@ impl<T: Float> ActorCritic<T> {
         self.actor_opt
             .save_to(set, "actor_adam", &self.actor.tensors())?;
         self.critic_opt
-            .save_to(set, "critic_adam", &self.critic.tensors())
+            .save_to(set, "critic_adam", &self.critic.tensors())?;
+        if let Some(tw) = &self.twin {
+            tw.critic.save_to(set, "critic2")?;
+            tw.target.save_to(set, "critic2_target")?;
+            tw.opt.save_to(set, "critic2_adam", &tw.critic.tensors())?;
+        }
+        Ok(())
     }
 
     /// Restore everything [`ActorCritic::save_to`] wrote, checking every architecture. On
@@ -575,9 +706,59 @@ impl<T: Float> ActorCritic<T> {
         let (at, ct) = (next.actor.tensors(), next.critic.tensors());
         next.actor_opt.load_from(set, "actor_adam", &at)?;
         next.critic_opt.load_from(set, "critic_adam", &ct)?;
+        if let Some(tw) = &mut next.twin {
+            tw.critic.load_into(set, "critic2")?;
+            tw.target.load_into(set, "critic2_target")?;
+            let t2 = tw.critic.tensors();
+            tw.opt.load_from(set, "critic2_adam", &t2)?;
+        }
         *self = next;
         Ok(())
     }
+}
+
+/// One Adam step of `critic` (optimiser `opt`, workspaces `tape` and `grad`) on
+/// mean (Q(s, a) - y)^2: the body of [`ActorCritic::critic_step`] and of
+/// [`ActorCritic::twin_critic_step`]. Returns the loss and mean Q, both before the step.
+fn regression_step<T: Float>(
+    critic: &mut Critic<T>,
+    opt: &mut Adam<T>,
+    tape: &mut CriticTape<T>,
+    grad: &mut [T],
+    batch: &Minibatch<T>,
+    y: &[T],
+) -> (f64, f64) {
+    let n = batch.len();
+    assert_eq!(y.len(), n, "critic_step: y has the wrong length");
+    let two_over_n = T::of_f64(2.0 / n as f64);
+    critic.prepare(tape, n);
+    {
+        let (critic, ctape) = (&*critic, &*tape);
+        let (od, ad) = (critic.spec().obs_dim, critic.spec().act_dim);
+        let (s, a) = (
+            Mat::col_major(batch.s.as_slice(), od, n),
+            Mat::col_major(batch.a.as_slice(), ad, n),
+        );
+        split(n, &|r| {
+            // SAFETY: the tape was prepared for this batch; each part has its own columns.
+            unsafe {
+                critic.forward_cols(s.cols(r.clone()), a.cols(r.clone()), ctape, r.clone());
+                let (q, dq) = (ctape.q_cols(r.clone()), ctape.dq_cols(r.clone()));
+                for ((dqi, qi), yi) in dq.iter_mut().zip(q.iter()).zip(&y[r.clone()]) {
+                    *dqi = two_over_n * (*qi - *yi);
+                }
+                critic.backward_cols_params(ctape, r);
+            }
+        });
+    }
+    let (mut loss, mut qsum) = (0.0, 0.0);
+    for (q, yi) in tape.q().iter().zip(y) {
+        let d = *q - *yi;
+        loss += d.as_f64() * d.as_f64();
+        qsum += q.as_f64();
+    }
+    critic.grad_step(&batch.s, &batch.a, tape, grad, opt);
+    (loss / n as f64, qsum / n as f64)
 }
 
 /// An MLP with its own Adam state, tape and gradient buffer: forward a batch, then backward an
@@ -781,6 +962,169 @@ mod tests {
             critic_loss,
             actor_loss,
         ]
+    }
+
+    /// TD3's update by the per-kernel path: the smoothed target action and both target critics
+    /// by plain forward passes, each critic's loss gradient and Adam step one at a time, the
+    /// actor through Q1, then the soft updates one network at a time.
+    fn twin_by_kernels(
+        ac: &mut ActorCritic<f32>,
+        b: &Minibatch<f32>,
+        noise: &DMatrix<f32>,
+    ) -> [f64; 4] {
+        let n = b.len();
+        let at = ac.actor_target.clone().unwrap();
+        let mut a2 = at.forward(&b.s2, &mut at.tape(n)).clone();
+        for (a, e) in a2.iter_mut().zip(noise.iter()) {
+            *a = (*a + *e).clamp(-1.0, 1.0);
+        }
+        let (c1, c2) = (
+            ac.critic_target.clone().unwrap(),
+            ac.twin.as_ref().unwrap().target.clone(),
+        );
+        let q1 = c1.forward(&b.s2, &a2, &mut c1.tape(n)).clone();
+        let q2 = c2.forward(&b.s2, &a2, &mut c2.tape(n)).clone();
+        let y: Vec<f32> = (0..n)
+            .map(|i| b.r[i] + 0.99f32 * (1.0 - b.terminated[i]) * q1[i].min(q2[i]))
+            .collect();
+        let critic_loss = ac.critic_loss_grad(b, &y).0;
+        let g = ac.ws.cgrad.clone();
+        ac.critic_opt.step(ac.critic.params_mut(), &g);
+        // Q2's loss gradient, by the same kernels.
+        let tw = ac.twin.as_mut().unwrap();
+        let mut tape = tw.critic.tape(n);
+        let q = tw.critic.forward(&b.s, &b.a, &mut tape).clone();
+        let two_over_n = (2.0 / n as f64) as f32;
+        let dq: Vec<f32> = (0..n).map(|i| two_over_n * (q[i] - y[i])).collect();
+        let twin_loss = (0..n)
+            .map(|i| {
+                let d = f64::from(q[i] - y[i]);
+                d * d
+            })
+            .sum::<f64>()
+            / n as f64;
+        let mut g2 = vec![0.0f32; tw.critic.num_params()];
+        tw.critic
+            .backward(&b.s, &b.a, &mut tape, &dq, CriticGrads::params(&mut g2));
+        tw.opt.step(tw.critic.params_mut(), &g2);
+        let actor_loss = ac.actor_loss_grad(b, None).0;
+        let g = ac.ws.agrad.clone();
+        ac.actor_opt.step(ac.actor.params_mut(), &g);
+        let (a, c) = (ac.actor.clone(), ac.critic.clone());
+        ac.actor_target.as_mut().unwrap().soft_update_from(&a, 0.01);
+        ac.critic_target
+            .as_mut()
+            .unwrap()
+            .soft_update_from(&c, 0.01);
+        let tw = ac.twin.as_mut().unwrap();
+        let c2 = tw.critic.clone();
+        tw.target.soft_update_from(&c2, 0.01);
+        [
+            y.iter().map(|v| f64::from(*v)).sum::<f64>() / n as f64,
+            critic_loss,
+            twin_loss,
+            actor_loss,
+        ]
+    }
+
+    #[test]
+    fn the_twin_pool_jobs_give_the_bits_of_the_per_kernel_update() {
+        let mut rng = seeding::stream(9, "twin");
+        let a: Mlp<f32> = Mlp::init(MlpSpec::actor(16, 4), OutputInit::Uniform(3e-3), &mut rng);
+        let spec = CriticSpec::method(16, 4);
+        let c = Critic::init(spec.clone(), OutputInit::Uniform(3e-3), &mut rng).expect("valid");
+        let c2 = Critic::init(spec, OutputInit::Uniform(3e-3), &mut rng).expect("valid");
+        let cfg = AdamConfig::with_lr(1e-3);
+        let mut start = ActorCritic::new(a, c, true, cfg, cfg, 256);
+        start.add_twin(c2, cfg);
+        for (n, threads) in [(256, 1), (256, 2), (256, 3), (100, 2), (7, 2)] {
+            crate::nn::pool::set_threads(threads);
+            let mut b = Minibatch::<f32>::new(16, 4, n);
+            for (i, v) in
+                b.s.iter_mut()
+                    .chain(b.s2.iter_mut())
+                    .chain(b.a.iter_mut())
+                    .enumerate()
+            {
+                *v = ((i as f32) * 0.37).sin();
+            }
+            for j in 0..n {
+                b.r[j] = (j as f32 * 0.1).cos();
+                b.terminated[j] = f32::from(j % 9 == 0);
+            }
+            // Noise large enough that some smoothed actions reach the +-1 clip.
+            let noise = DMatrix::from_fn(4, n, |i, j| ((i * 7 + j * 3) as f32 * 0.61).sin());
+            let (mut jobs, mut kernels) = (start.clone(), start.clone());
+            for _ in 0..3 {
+                let mut y = vec![0.0; n];
+                let got = [
+                    jobs.td_target_twin(&b, 0.99, &noise, &mut y),
+                    jobs.critic_step(&b, &y),
+                    jobs.twin_critic_step(&b, &y),
+                    jobs.actor_step(&b, None),
+                ];
+                jobs.soft_update(0.01);
+                let want = twin_by_kernels(&mut kernels, &b, &noise);
+                assert_eq!(
+                    got.map(f64::to_bits),
+                    want.map(f64::to_bits),
+                    "n {n}, {threads} threads"
+                );
+                let bits = |x: &ActorCritic<f32>| -> Vec<u32> {
+                    let tw = x.twin.as_ref().unwrap();
+                    [
+                        x.actor.params(),
+                        x.critic.params(),
+                        tw.critic.params(),
+                        x.actor_target.as_ref().unwrap().params(),
+                        x.critic_target.as_ref().unwrap().params(),
+                        tw.target.params(),
+                        tw.opt.exp_avg(),
+                        tw.opt.exp_avg_sq(),
+                    ]
+                    .iter()
+                    .flat_map(|p| p.iter().map(|v| v.to_bits()))
+                    .collect()
+                };
+                assert!(
+                    bits(&jobs) == bits(&kernels),
+                    "n {n}, {threads} threads: weights differ"
+                );
+            }
+            // The two critics stay apart (distinct draws, one shared y).
+            let tw = jobs.twin.as_ref().unwrap();
+            assert_ne!(tw.critic.params(), jobs.critic.params());
+        }
+        crate::nn::pool::set_threads(1);
+    }
+
+    #[test]
+    fn a_twin_critic_is_saved_and_loaded_under_its_own_names() {
+        let mut rng = seeding::stream(3, "twin");
+        let mut ac = learner(true);
+        let c2 = Critic::init(CriticSpec::method(16, 4), OutputInit::FanIn, &mut rng).unwrap();
+        ac.add_twin(c2, AdamConfig::with_lr(1e-3));
+        let b = batch(4);
+        let mut y = vec![0.0; 4];
+        ac.td_target_twin(&b, 0.99, &DMatrix::from_element(4, 4, 0.1), &mut y);
+        ac.critic_step(&b, &y);
+        ac.twin_critic_step(&b, &y);
+        ac.soft_update(0.5);
+        let mut set = TensorSet::new();
+        ac.save_to(&mut set).unwrap();
+        let mut fresh = learner(true);
+        let other = Critic::init(CriticSpec::method(16, 4), OutputInit::FanIn, &mut rng).unwrap();
+        fresh.add_twin(other, AdamConfig::with_lr(1e-3));
+        fresh.load_from(&set).unwrap();
+        let (a, f) = (ac.twin.as_ref().unwrap(), fresh.twin.as_ref().unwrap());
+        assert_eq!(f.critic, a.critic);
+        assert_eq!(f.target, a.target);
+        assert_eq!(f.opt, a.opt);
+        assert_ne!(f.critic, ac.critic, "not the first critic's tensors");
+        // Without a twin (DDPG), the file's second critic is not read.
+        let mut plain = learner(true);
+        plain.load_from(&set).unwrap();
+        assert!(plain.twin.is_none());
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! What the training loop asks of a learner ([`Learner`]), and the parts the three learners
+//! What the training loop asks of a learner ([`Learner`]), and the parts the four learners
 //! share ([`Shared`]): the actor-critic with its optimisers, the exploration noise, the
 //! minibatch, and the deterministic actor for acting one step at a time.
 
@@ -69,7 +69,7 @@ pub struct EpisodeState {
     pub critic_updates: u64,
 }
 
-/// A learner of the hover task: QAC, DDPG or WAC.
+/// A learner of the hover task: QAC, DDPG, WAC or TD3.
 pub trait Learner: Send {
     /// Which algorithm this is.
     fn algo(&self) -> Algo;
@@ -79,7 +79,7 @@ pub trait Learner: Send {
     }
     /// The action for the network observation `obs` ([`crate::observation`], its first 16
     /// values the sensor observation) at step `t` of the episode and global step `k`: by
-    /// default the behaviour of QAC and DDPG, clip(mu(s) + n, -1, 1).
+    /// default the behaviour of QAC, DDPG and TD3, clip(mu(s) + n, -1, 1).
     fn act(&mut self, obs: &[f64], _t: usize, k: u64, rng: &mut Rng) -> Decision {
         Decision::actor(self.shared_mut().behaviour(obs, k, rng))
     }
@@ -403,10 +403,16 @@ mod tests {
 
     #[test]
     fn make_learner_builds_the_configured_algorithm() {
-        for (algo, targets) in [(Algo::Qac, false), (Algo::Ddpg, true), (Algo::Wac, true)] {
+        for (algo, targets) in [
+            (Algo::Qac, false),
+            (Algo::Ddpg, true),
+            (Algo::Wac, true),
+            (Algo::Td3, true),
+        ] {
             let l = make_learner(&config(algo.name(), &[]), &mut seeding::stream(0, "i")).unwrap();
             assert_eq!(l.algo(), algo);
             assert_eq!(l.shared().ac.has_targets(), targets, "{algo}");
+            assert_eq!(l.shared().ac.twin.is_some(), algo == Algo::Td3, "{algo}");
             assert_eq!(l.lambda_at(0) > 0.0, algo == Algo::Wac, "{algo}");
         }
     }
