@@ -3,10 +3,10 @@
 //! * Single-sample inference allocates nothing.
 //! * A steady-state learning step of each learner (`Learner::learn`, what training runs:
 //!   minibatch sampling, TD target, critic and actor steps, WAC's behaviour-cloning term, soft
-//!   updates) allocates nothing in `wac`'s own code. The GEMM engine, matrixmultiply, allocates
+//!   updates, TD3's smoothing noise and second critic) allocates nothing in `wac`'s own code. The GEMM engine, matrixmultiply, allocates
 //!   and frees one packing buffer inside every call; that is the only allocation left, so a
-//!   step makes at most one allocation per GEMM call (36), the same number every time, and
-//!   keeps none of them.
+//!   step makes at most one allocation per GEMM call (36; TD3: 50), the same number every
+//!   time, and keeps none of them.
 
 use wac::nn::{ActorInference, Mlp, MlpInference, MlpSpec, OutputInit};
 use wac::seeding;
@@ -22,8 +22,16 @@ use counting::count;
 /// backward), actor step (4 + 4 forward, 3 critic backward to da, 7 actor backward). The same
 /// for QAC (online networks in the target), DDPG and WAC (the behaviour-cloning term adds none).
 const GEMMS_PER_UPDATE: u64 = 36;
+/// TD3's (with the actor at every update, the default actor_every = 1): a second target critic
+/// in the target (+4) and a second critic step (+10).
+const GEMMS_PER_TD3_UPDATE: u64 = GEMMS_PER_UPDATE + 14;
 
 fn learn_allocations(algo: &str) {
+    let gemms = if algo == "td3" {
+        GEMMS_PER_TD3_UPDATE
+    } else {
+        GEMMS_PER_UPDATE
+    };
     let (mut learner, replay, mut rng) = learning::learner(algo, 64);
     for k in 0..3 {
         learner.learn(&replay, k, &mut rng);
@@ -33,7 +41,7 @@ fn learn_allocations(algo: &str) {
     eprintln!("{algo}: {a1} allocations per learning step (matrixmultiply packing buffers)");
     assert_eq!(a1, a2, "{algo}: the same allocations every step");
     assert!(
-        a1 <= GEMMS_PER_UPDATE,
+        a1 <= gemms,
         "{algo}: {a1} allocations: more than one per GEMM call"
     );
     assert_eq!(
@@ -78,7 +86,7 @@ fn inference_allocates_nothing_and_updates_only_inside_gemm() {
         "single-sample inference allocates nothing"
     );
 
-    for algo in ["qac", "ddpg", "wac"] {
+    for algo in ["qac", "ddpg", "wac", "td3"] {
         learn_allocations(algo);
     }
 }

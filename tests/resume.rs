@@ -436,3 +436,30 @@ fn a_run_of_the_extended_layout_with_randomized_scenarios_resumes_exactly() {
     run(&got, true, STEPS);
     assert_same_run(&want, &got, "ended at 700, extended to 1200");
 }
+
+/// A TD3 run (twin critics, the smoothing noise drawn from the learning stream, the policy
+/// delay of 2) ended between two actor steps and extended with `--resume --steps` is the run
+/// trained straight to the end: the second critic, its target and its Adam state are in the
+/// checkpoint, and so is the delay's phase.
+#[test]
+fn a_td3_run_resumes_exactly() {
+    let extra = ["train.algo=td3", "train.actor_every=2"];
+    let run = |dir: &Path, resume: bool, steps: &str| {
+        let mut c = train_to(dir, resume, steps);
+        for s in extra.iter().filter(|_| !resume) {
+            c.args(["--set", s]);
+        }
+        let out = output(&mut c);
+        assert!(out.status.success(), "{}", common::text(&out));
+    };
+    let root = tempfile::tempdir().unwrap();
+    let (want, got) = (root.path().join("straight"), root.path().join("extended"));
+    run(&want, false, STEPS);
+    // 700 steps: updates at steps 150-700, 551 of them, so the next one steps the actor.
+    run(&got, false, "700");
+    run(&got, true, STEPS);
+    let model =
+        wac::nn::TensorSet::load(&want.join("checkpoints/latest/model.safetensors")).unwrap();
+    assert!(model.names().any(|n| n.starts_with("critic2_adam.")));
+    assert_same_run(&want, &got, "td3 ended at 700, extended to 1200");
+}

@@ -1,7 +1,7 @@
 //! Issue 13's training keys and `--threads`: fractional update schedules make exactly the
 //! updates they say; the actor delay survives a resume; `wac train --threads 2` gives the same
 //! weights bit for bit run to run, and the same as `--threads 1` and as the library's
-//! one-thread default (the determinism of `tests/train.rs`).
+//! one-thread default (the determinism of `tests/train.rs`); so does TD3.
 
 use std::path::Path;
 use std::process::Command;
@@ -119,11 +119,16 @@ fn an_actor_delay_resumes_exactly() {
 
 /// `wac train` (the real binary) with `--threads` into `dir`.
 fn train_bin(dir: &Path, threads: &str) {
+    train_algo_bin(dir, "wac", threads, &[]);
+}
+
+/// `wac train --algo ALGO` (the real binary), 500 steps, with `--threads` and these `--set`s.
+fn train_algo_bin(dir: &Path, algo: &str, threads: &str, extra: &[&str]) {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_wac"));
     cmd.args([
         "train",
         "--algo",
-        "wac",
+        algo,
         "--steps",
         "500",
         "-q",
@@ -131,7 +136,7 @@ fn train_bin(dir: &Path, threads: &str) {
     ])
     .args(["--threads", threads, "--out"])
     .arg(dir);
-    for s in TINY {
+    for s in TINY.iter().chain(extra) {
         cmd.args(["--set", s]);
     }
     let out = cmd.output().unwrap();
@@ -162,6 +167,31 @@ fn threads_give_the_same_weights_bit_for_bit() {
         assert_eq!(
             without_wall_column(&d.path().join("episodes.csv")),
             episodes,
+            "{what}"
+        );
+    }
+}
+
+/// TD3 (twin critics, smoothing noise from the learning stream, the actor delay) gives the
+/// same weights run to run and for one thread and two (its pool jobs split the batch of 128).
+#[test]
+fn td3_gives_the_same_weights_for_every_thread_count() {
+    let dirs: Vec<_> = (0..3).map(|_| tempfile::tempdir().unwrap()).collect();
+    let delay = ["train.actor_every=2"];
+    train_algo_bin(dirs[0].path(), "td3", "2", &delay);
+    train_algo_bin(dirs[1].path(), "td3", "2", &delay);
+    train_algo_bin(dirs[2].path(), "td3", "1", &delay);
+    let w = weights(dirs[0].path());
+    let names: Vec<&str> = w.iter().map(|(n, _)| n.as_str()).collect();
+    assert!(
+        names.iter().any(|n| n.starts_with("critic2_target.")),
+        "the second critic's target is saved: {names:?}"
+    );
+    for (d, what) in dirs[1..].iter().zip(["--threads 2 again", "--threads 1"]) {
+        assert_eq!(weights(d.path()), w, "{what}");
+        assert_eq!(
+            without_wall_column(&d.path().join("learn.csv")),
+            without_wall_column(&dirs[0].path().join("learn.csv")),
             "{what}"
         );
     }

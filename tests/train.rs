@@ -67,7 +67,7 @@ use common::without_wall_column;
 
 #[test]
 fn smoke_every_algorithm() {
-    for algo in ["qac", "ddpg", "wac"] {
+    for algo in ["qac", "ddpg", "wac", "td3"] {
         let dir = tempfile::tempdir().unwrap();
         let out = run(&tiny(algo, 600, &[]), dir.path());
         let s = &out.summary;

@@ -143,7 +143,11 @@ impl ExperimentConfig {
             v.check(
                 &key,
                 format!("\"{n}\""),
-                !["qac", "ddpg", "wac", "pid"].contains(&n) && !names.contains(&n),
+                n != "pid"
+                    && !<Algo as clap::ValueEnum>::value_variants()
+                        .iter()
+                        .any(|a| a.name() == n)
+                    && !names.contains(&n),
                 "must be unique and not an algorithm's name or `pid`",
             );
             names.push(n);
@@ -235,6 +239,10 @@ mod tests {
             "e.toml: experiment.algos[1] = wac: is listed twice",
         );
         fails("[experiment]\nalgos = [\"sac\"]\n", "sac");
+        let mut b = ConfigBuilder::new();
+        b.overlay_str("[experiment]\nalgos = [\"ddpg\", \"td3\"]\n", "e.toml")
+            .unwrap();
+        assert_eq!(b.build().unwrap().experiment.algos, [Algo::Ddpg, Algo::Td3]);
         fails(
             "[experiment]\nseeds = 0\n",
             "e.toml: experiment.seeds = 0: must be in 1..=10000",
@@ -251,10 +259,14 @@ mod tests {
             "[experiment]\nbootstrap_resamples = 10\n",
             "experiment.bootstrap_resamples = 10",
         );
-        fails(
-            "[[experiment.ablation]]\nname = \"ddpg\"\nalgo = \"wac\"\nset = []\n",
-            "e.toml: experiment.ablation[0].name = \"ddpg\": must be unique and not an algorithm's name",
-        );
+        for algo in ["ddpg", "td3", "pid"] {
+            fails(
+                &format!("[[experiment.ablation]]\nname = \"{algo}\"\nalgo = \"wac\"\nset = []\n"),
+                &format!(
+                    "e.toml: experiment.ablation[0].name = \"{algo}\": must be unique and not an algorithm's name"
+                ),
+            );
+        }
         fails(
             "[[experiment.ablation]]\nname = \"a\"\nalgo = \"wac\"\nset = [\"train.seed=3\"]\n",
             "experiment.ablation[0].set[0] = \"train.seed=3\": must be section.key=value, not",

@@ -576,12 +576,12 @@ fn fly(config: &Config, opts: &EvalOptions, model: &Path) -> Result<HoverRow> {
 }
 
 /// The order of the groups: the configuration's algorithms, then its ablations, then plain
-/// algorithms in the order QAC, DDPG, WAC, then other labels alphabetically.
+/// algorithms in the order QAC, DDPG, WAC, TD3, then other labels alphabetically.
 fn group_order(config: &Config, names: &[String]) -> Vec<String> {
     let e = &config.experiment;
     let mut order: Vec<String> = e.algos.iter().map(|a| a.name().to_string()).collect();
     order.extend(e.ablation.iter().map(|a| a.name.clone()));
-    order.extend(["qac", "ddpg", "wac"].map(String::from));
+    order.extend(["qac", "ddpg", "wac", "td3"].map(String::from));
     let mut rest: Vec<String> = names
         .iter()
         .filter(|n| !order.contains(n))
@@ -1246,6 +1246,21 @@ mod tests {
         assert_eq!(
             group_order(&c, &names),
             ["qac", "ddpg", "wac", "wac-fixed-gains", "alpha", "zeta"]
+        );
+        // TD3, not in the default list, comes after the default algorithms, before labels.
+        let mut names = names;
+        names.push("td3".into());
+        assert_eq!(
+            group_order(&c, &names),
+            [
+                "qac",
+                "ddpg",
+                "wac",
+                "wac-fixed-gains",
+                "td3",
+                "alpha",
+                "zeta"
+            ]
         );
     }
 
