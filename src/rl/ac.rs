@@ -605,12 +605,18 @@ impl<T: Float> ActorCritic<T> {
             SendPtr(at.params_mut().as_mut_ptr()),
             SendPtr(ct.params_mut().as_mut_ptr()),
         );
-        // TD3's Q2' in the same job (its architecture is the critic's: `add_twin`).
+        // TD3's Q2' in the same job.
         let (tp, to) = match &mut self.twin {
-            Some(tw) => (
-                SendPtr(tw.target.params_mut().as_mut_ptr()),
-                tw.critic.params(),
-            ),
+            Some(tw) => {
+                assert!(
+                    tw.target.spec() == tw.critic.spec(),
+                    "soft update between networks of different architectures"
+                );
+                (
+                    SendPtr(tw.target.params_mut().as_mut_ptr()),
+                    tw.critic.params(),
+                )
+            }
             None => (SendPtr(std::ptr::NonNull::dangling().as_ptr()), &[][..]),
         };
         let parts = soft_update_parts(ao.len() + co.len() + to.len());
