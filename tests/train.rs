@@ -69,7 +69,7 @@ use common::without_wall_column;
 
 #[test]
 fn smoke_every_algorithm() {
-    for algo in ["qac", "ddpg", "wac"] {
+    for algo in ["qac", "ddpg", "wac", "td3"] {
         let dir = tempfile::tempdir().unwrap();
         // Short episodes, so that some end within 600 steps (the hover map's untrained actor
         // hovers rather than crashes).
