@@ -1033,6 +1033,27 @@ mod tests {
         ]
     }
 
+    /// A deterministic minibatch of n samples (16 observations, 4 actions) with every field
+    /// set: smooth non-trivial values, some terminated samples, lambdas 0, 0.4 and 0.8.
+    fn test_batch(n: usize) -> Minibatch<f32> {
+        let mut b = Minibatch::<f32>::new(16, 4, n);
+        for (i, v) in
+            b.s.iter_mut()
+                .chain(b.s2.iter_mut())
+                .chain(b.a.iter_mut())
+                .chain(b.a_w.iter_mut())
+                .enumerate()
+        {
+            *v = ((i as f32) * 0.37).sin();
+        }
+        for j in 0..n {
+            b.r[j] = (j as f32 * 0.1).cos();
+            b.terminated[j] = f32::from(j % 9 == 0);
+            b.lambda[j] = (j % 3) as f32 * 0.4;
+        }
+        b
+    }
+
     #[test]
     fn the_twin_pool_jobs_give_the_bits_of_the_per_kernel_update() {
         let mut rng = seeding::stream(9, "twin");
@@ -1045,19 +1066,7 @@ mod tests {
         start.add_twin(c2, cfg);
         for (n, threads) in [(256, 1), (256, 2), (256, 3), (100, 2), (7, 2)] {
             crate::nn::pool::set_threads(threads);
-            let mut b = Minibatch::<f32>::new(16, 4, n);
-            for (i, v) in
-                b.s.iter_mut()
-                    .chain(b.s2.iter_mut())
-                    .chain(b.a.iter_mut())
-                    .enumerate()
-            {
-                *v = ((i as f32) * 0.37).sin();
-            }
-            for j in 0..n {
-                b.r[j] = (j as f32 * 0.1).cos();
-                b.terminated[j] = f32::from(j % 9 == 0);
-            }
+            let b = test_batch(n);
             // Noise large enough that some smoothed actions reach the +-1 clip.
             let noise = DMatrix::from_fn(4, n, |i, j| ((i * 7 + j * 3) as f32 * 0.61).sin());
             let (mut jobs, mut kernels) = (start.clone(), start.clone());
@@ -1147,21 +1156,7 @@ mod tests {
         let start = ActorCritic::new(a, c, true, cfg, cfg, 256);
         for (n, threads) in [(256, 1), (256, 2), (256, 3), (100, 2), (7, 2)] {
             crate::nn::pool::set_threads(threads);
-            let mut b = Minibatch::<f32>::new(16, 4, n);
-            for (i, v) in
-                b.s.iter_mut()
-                    .chain(b.s2.iter_mut())
-                    .chain(b.a.iter_mut())
-                    .chain(b.a_w.iter_mut())
-                    .enumerate()
-            {
-                *v = ((i as f32) * 0.37).sin();
-            }
-            for j in 0..n {
-                b.r[j] = (j as f32 * 0.1).cos();
-                b.terminated[j] = f32::from(j % 9 == 0);
-                b.lambda[j] = (j % 3) as f32 * 0.4;
-            }
+            let b = test_batch(n);
             // The floor is above a third of the lambdas (those at 0).
             let bc = Some(BcTerm {
                 weight: 0.7,
