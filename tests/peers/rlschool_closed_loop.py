@@ -367,14 +367,22 @@ def check_config_against_rlschool(config, env, quadrotorsim):
     return bad
 
 
-def fly_episode(env, policy, seed, episode, nt, record=False):
-    """One episode from RLSchool's random reset. Sample 0 is the reset state, sample k the
-    state after step k (docs/method.md §8.2's convention)."""
+def fly_episode(env, policy, seed, episode, nt, record=False, start=None):
+    """One episode from RLSchool's random reset, or from START = (v0, w0) (world velocity,
+    body rates) set after the reset. Sample 0 is the reset state, sample k the state after
+    step k (docs/method.md §8.2's convention)."""
     np.random.seed([seed, episode])
     if env.ct != 0:
         raise RuntimeError("RLSchool's step counter is not zero at a reset")
     obs = env.reset()
     sim = env.simulator
+    if start is not None:
+        # float64 arrays, as RLSchool's own reset leaves them; the reset observation is
+        # rebuilt by RLSchool's own functions.
+        sim.global_velocity = np.array(start[0], dtype=np.float64)
+        sim.body_angular_velocity = np.array(start[1], dtype=np.float64)
+        env._update_state(sim.get_sensor(), sim.get_state())
+        obs = env._convert_state_to_ndarray()
     v0 = np.array(sim.global_velocity, dtype=np.float64)
     w0 = np.array(sim.body_angular_velocity, dtype=np.float64)
     policy.reset()
@@ -628,7 +636,8 @@ def check_obs(args, env, config, folder, model, policy, nt):
                 print(f"    {k:12s} {v:.3e}")
         else:
             print(f"  note: no wac-obs-dump binary at {args.obs_dump!r}: build it with "
-                  "`cargo build --release` in tests/peers/wac_obs_dump; [2] skipped")
+                  "`cargo build --release --manifest-path tests/peers/wac_obs_dump/Cargo.toml "
+                  "--target-dir target/peer-obs-dump`; [2] skipped")
 
         if wac:
             pid_check(env, wac, config_path, config, args.seed, n_ep, nt, tmp)
@@ -672,6 +681,99 @@ def pid_check(env, wac, config_path, config, seed, n_ep, nt, tmp):
               f"max |volts wac - this| 1-100 {du[:100].max():.2e}, all {du.max():.2e}")
 
 
+def read_mcap_states(path):
+    """The per-step vehicle states of a `wac eval --out` log (eval.mcap: uncompressed chunks,
+    JSON messages): {topic: {episode: [state, ...] by step}} for every `/<model>/state`."""
+    import struct
+    with open(path, "rb") as fh:
+        buf = fh.read()
+    if buf[:8] != b"\x89MCAP0\r\n":
+        sys.exit(f"{path}: not an MCAP file")
+
+    def records(b, off, end):
+        while off + 9 <= end:
+            op = b[off]
+            (ln,) = struct.unpack_from("<Q", b, off + 1)
+            yield op, b[off + 9: off + 9 + ln]
+            off += 9 + ln
+
+    def string(b, o):
+        (n,) = struct.unpack_from("<I", b, o)
+        return b[o + 4: o + 4 + n].decode(), o + 4 + n
+
+    chans, out = {}, {}
+
+    def handle(op, body):
+        if op == 4:  # channel
+            (cid,) = struct.unpack_from("<H", body, 0)
+            chans[cid] = string(body, 4)[0]
+        elif op == 5:  # message
+            (cid,) = struct.unpack_from("<H", body, 0)
+            topic = chans[cid]
+            if topic.endswith("/state"):
+                m = json.loads(body[22:])
+                out.setdefault(topic, {}).setdefault(m["episode"], []).append(m)
+
+    for op, body in records(buf, 8, len(buf) - 8):
+        if op == 6:  # chunk
+            comp, o = string(body, 28)
+            if comp:
+                sys.exit(f"{path}: compressed chunks ({comp}) are not supported")
+            (ln,) = struct.unpack_from("<Q", body, o)
+            for op2, b2 in records(body, o + 8, o + 8 + ln):
+                handle(op2, b2)
+        else:
+            handle(op, body)
+    for eps in out.values():
+        for v in eps.values():
+            v.sort(key=lambda m: m["step"])
+    return out
+
+
+def paired(args, env, policy, nt, settle, target, band, success_fraction):
+    """Fly from the start states of a `wac eval` log and compare step by step."""
+    logs = read_mcap_states(args.starts_from)
+    want = "/pid/state" if args.controller == "pid" else None
+    topics = [t for t in logs if (t == want if want else t != "/pid/state")]
+    if args.mcap_model:
+        topics = [t for t in topics if t == f"/{args.mcap_model}/state"]
+    if len(topics) != 1:
+        sys.exit(f"{args.starts_from}: pick one of {sorted(logs)} with --mcap-model")
+    wac_eps = logs[topics[0]]
+    print(f"starts       from {args.starts_from} ({topics[0]}, {len(wac_eps)} episodes; the "
+          "start kick as logged, rounded to 1e-6)")
+    v = lambda d: [d["x"], d["y"], d["z"]]  # noqa: E731
+    ours, theirs = [], []
+    print("\n  per episode: max |position RLSchool - wac| (m) over steps 0-100 / 201-1000 / all; "
+          "mean |dev| x / y / z, 201-1000, RLSchool and wac")
+    for i in sorted(wac_eps)[: args.episodes]:
+        w = wac_eps[i]
+        start = (v(w[0]["velocity"]), v(w[0]["rates"]))
+        e = fly_episode(env, policy, args.seed, i, nt, start=start)
+        pos = np.array([v(m["position"]) for m in w])
+        height = np.array([m["height"] for m in w])
+        crashed = bool(w[-1]["terminated"])
+        te = {"episode": i, "v0": np.array(start[0]), "w0": np.array(start[1]), "pos": pos,
+              "height": height, "rewards": np.array([m["reward"] for m in w[1:]]),
+              "crashed": crashed, "fault": None, "steps": len(w) - 1}
+        ours.append(e)
+        theirs.append(te)
+        n = min(len(pos), len(e["pos"]))
+        d = np.abs(e["pos"][:n] - pos[:n]).max(axis=1)
+        a = metrics([e], nt, settle, target, band, success_fraction)["per_episode"][0]
+        b = metrics([te], nt, settle, target, band, success_fraction)["per_episode"][0]
+        f = lambda x: " / ".join(f"{y:.4f}" for y in x)  # noqa: E731
+        print(f"  {i:3d}  {d[:101].max():.1e} / {d[201:].max() if n > 201 else math.nan:.1e} / "
+              f"{d.max():.1e}   {f(a['mean_abs'])}   {f(b['mean_abs'])}"
+              + ("  crash RLSchool" if e["crashed"] else "") + ("  crash wac" if crashed else ""),
+              flush=True)
+    mo = metrics(ours, nt, settle, target, band, success_fraction)
+    mt = metrics(theirs, nt, settle, target, band, success_fraction)
+    print_metrics(mo, "RLSchool, from wac eval's start states")
+    print_metrics(mt, "wac eval (from its log, positions rounded to 1e-6)")
+    return mo, mt
+
+
 def shutil_which(cmd):
     import shutil
     return shutil.which(cmd) or (os.path.isfile(cmd) and os.access(cmd, os.X_OK))
@@ -697,10 +799,15 @@ def main():
     ap.add_argument("--wac", default=os.environ.get("WAC_BIN", "wac"),
                     help="the wac binary for `wac sim` (default $WAC_BIN or wac)")
     ap.add_argument("--obs-dump", default=os.environ.get(
-        "WAC_OBS_DUMP", os.path.join(here, "wac_obs_dump", "target", "release", "wac-obs-dump")),
-        help="the wac-obs-dump binary (tests/peers/wac_obs_dump)")
+        "WAC_OBS_DUMP", os.path.join(root, "target", "peer-obs-dump", "release", "wac-obs-dump")),
+        help="the wac-obs-dump binary (tests/peers/wac_obs_dump; default: built with "
+             "--target-dir target/peer-obs-dump)")
     ap.add_argument("--fixtures", default=os.environ.get(
         "WAC_RLSCHOOL_FIXTURES", os.path.join(root, "..", "shared", "fixtures", "rlschool")))
+    ap.add_argument("--starts-from", metavar="EVAL.mcap",
+                    help="fly from the start states of a `wac eval --out` log instead (paired "
+                         "with wac's episodes; set eval.mcap_episodes to log them all)")
+    ap.add_argument("--mcap-model", help="the model's frame name in that log")
     ap.add_argument("--force", action="store_true",
                     help="fly even if the checkpoint's airframe or task differs from RLSchool's")
     args = ap.parse_args()
@@ -745,6 +852,15 @@ def main():
 
     settle = int(ev.get("settle_steps", 200))
     success_fraction = float(ev.get("success_fraction", 0.95))
+    if args.starts_from:
+        mo, mt = paired(args, env, policy, nt, settle, float(task["target_height"]),
+                        float(task["band"]), success_fraction)
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump({"rlschool": mo, "wac": mt, "checkpoint": folder,
+                           "controller": args.controller, "starts_from": args.starts_from},
+                          fh, indent=1)
+        return
     print(f"episodes     {args.episodes}, seed {args.seed} (episode i: "
           f"np.random.seed([{args.seed}, i]) then env.reset())")
     target, band = float(task["target_height"]), float(task["band"])

@@ -30,10 +30,7 @@ fn main() {
         std::process::exit(1)
     });
     let names = wac::observation::layout_names(config.observation.layout);
-    println!(
-        "step,{},a0,a1,a2,a3,u0,u1,u2,u3",
-        names.join(",")
-    );
+    println!("step,{},a0,a1,a2,a3,u0,u1,u2,u3", names.join(","));
     let mut step = 0;
     for line in text.lines() {
         let vals: Vec<f64> = match line.split(',').map(|s| s.trim().parse()).collect() {

@@ -1,0 +1,84 @@
+#!/usr/bin/env python3
+"""Side-by-side markdown table: rlschool_closed_loop.py --json results against `wac eval --out`
+reports (report.json), one pair per policy.
+
+    python rlschool_table.py LABEL=RLSCHOOL.json:WAC_DIR/report.json[:MODEL] ...
+
+MODEL picks the model of the report by name (default: the first that is not `pid`; `pid` for
+the PID's row). Only the standard library is used.
+"""
+
+import json
+import math
+import sys
+
+
+def wac_row(path, model):
+    with open(path) as fh:
+        r = json.load(fh)
+    ms = r["models"]
+    if model:
+        m = next(m for m in ms if m["name"] == model)
+    else:
+        m = next(m for m in ms if m["name"] != "pid")
+    mm = m["metrics"]
+    dev = mm["steady"]["deviation"]
+    full = mm["full"]["deviation"]
+    return {
+        "episodes": mm["episodes"], "crashes": mm["crashes"],
+        "mean_abs": [dev[a]["mean_abs"] for a in "xyz"],
+        "max_abs": [dev[a]["max_abs"] for a in "xyz"],
+        "max_all": [full[a]["max_abs"] for a in "xyz"],
+        "tib": mm["time_in_band"], "hold": mm["horizontal_hold"],
+        "success": mm["hover_success"], "ok_eps": mm["successful_episodes"],
+        "ret": mm["mean_return"], "ret_sd": mm["std_return"], "se": None,
+    }
+
+
+def rls_row(path):
+    with open(path) as fh:
+        m = json.load(fh)
+    per = m["per_episode"]
+    se = []
+    for k in range(3):
+        v = [p["mean_abs"][k] for p in per if not math.isnan(p["mean_abs"][k])]
+        mu = sum(v) / len(v)
+        sd = math.sqrt(sum((x - mu) ** 2 for x in v) / max(len(v) - 1, 1))
+        se.append(sd / math.sqrt(len(v)))
+    return {
+        "episodes": m["episodes"], "crashes": m["crashes"],
+        "mean_abs": m["steady"]["mean_abs"], "max_abs": m["steady"]["max_abs"],
+        "max_all": m["max_abs_all_steps"], "tib": m["time_in_band"],
+        "hold": m["horizontal_hold"], "success": m["hover_success"],
+        "ok_eps": m["successful_episodes"], "ret": m["mean_return"], "ret_sd": m["std_return"],
+        "se": se,
+    }
+
+
+def fmt(label, sim, r):
+    f3 = lambda v: " / ".join(f"{x:.4f}" for x in v)  # noqa: E731
+    f2 = lambda v: " / ".join(f"{x:.3f}" for x in v)  # noqa: E731
+    se = f" (+- {f3(r['se'])})" if r["se"] else ""
+    return (f"| {label} | {sim} | {r['crashes']}/{r['episodes']} | {f3(r['mean_abs'])}{se} | "
+            f"{f2(r['max_abs'])} | {f2(r['max_all'])} | {100 * r['tib']:.1f}% | "
+            f"{100 * r['hold']:.1f}% | {'yes' if r['success'] else 'no'} ({r['ok_eps']}) | "
+            f"{r['ret']:.0f} +- {r['ret_sd']:.0f} |")
+
+
+def main():
+    print("| policy | simulator | crashes | mean \\|dev\\| x / y / z, steps 201-1000 (m) "
+          "(+- s.e. over episodes) | max \\|dev\\| x / y / z, 201-1000 (m) | max \\|dev\\|, "
+          "all steps (m) | time in band | horizontal hold | hover success (episodes) | "
+          "return |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for arg in sys.argv[1:]:
+        label, rest = arg.split("=", 1)
+        parts = rest.split(":")
+        rls, wac = parts[0], parts[1]
+        model = parts[2] if len(parts) > 2 else None
+        print(fmt(label, "RLSchool 1.0.3", rls_row(rls)))
+        print(fmt(label, "wac eval", wac_row(wac, model)))
+
+
+if __name__ == "__main__":
+    main()
