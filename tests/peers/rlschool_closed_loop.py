@@ -540,24 +540,30 @@ def fixture_check(env, wac, config_path, fixture_dir, tmp):
     for name in files:
         with open(os.path.join(fixture_dir, name)) as fh:
             fx = json.load(fh)
-        env.reset()
-        # float32, as the recordings were made (RLSchool's own reset leaves v and omega
-        # float64: float32 zeros plus a float64 kick); float64 here moves the observation by
-        # up to ~2e-6 against the recording, float32 by ~2e-7.
-        env.simulator.global_velocity = np.array(fx["init_velocity_world"], dtype=np.float32)
-        env.simulator.body_angular_velocity = np.array(fx["init_angular_velocity_body"],
-                                                       dtype=np.float32)
-        live = []
-        for u in fx["actions"]:
-            o, _r, done, _ = env.step(np.array(u))
-            live.append(np.asarray(o, dtype=np.float64))
-            if done:
-                break
-        env.ct = 0
-        live = np.array(live)
-        rec = np.array(fx["obs"])[: len(live)]
-        d_rec = np.abs(live - rec).max()
-        line = f"  {name:22s} {len(live):4d} steps: |live - recorded| max {d_rec:.2e}"
+        # The recordings overwrote the start state after reset(); RLSchool's own reset leaves
+        # v and omega float64 (float32 zeros plus a float64 kick), an overwrite may leave them
+        # float32. Both are tried; the closer one is reported (the other moves the
+        # observation by ~1e-6, float32 rounding of the state).
+        best = None
+        for dtype in (np.float32, np.float64):
+            env.reset()
+            env.simulator.global_velocity = np.array(fx["init_velocity_world"], dtype=dtype)
+            env.simulator.body_angular_velocity = np.array(fx["init_angular_velocity_body"],
+                                                           dtype=dtype)
+            run = []
+            for u in fx["actions"]:
+                o, _r, done, _ = env.step(np.array(u))
+                run.append(np.asarray(o, dtype=np.float64))
+                if done:
+                    break
+            env.ct = 0
+            run = np.array(run)
+            d = np.abs(run - np.array(fx["obs"])[: len(run)]).max()
+            if best is None or d < best[0]:
+                best = (d, run, np.dtype(dtype).name)
+        d_rec, live, dtype_name = best
+        line = (f"  {name:22s} {len(live):4d} steps: |live - recorded| max {d_rec:.2e} "
+                f"(start {dtype_name})")
         if wac:
             sim = wac_sim(wac, config_path, np.array(fx["actions"])[: len(live)],
                           fx["init_velocity_world"], fx["init_angular_velocity_body"], tmp)
@@ -743,7 +749,7 @@ def paired(args, env, policy, nt, settle, target, band, success_fraction):
     print(f"starts       from {args.starts_from} ({topics[0]}, {len(wac_eps)} episodes; the "
           "start kick as logged, rounded to 1e-6)")
     v = lambda d: [d["x"], d["y"], d["z"]]  # noqa: E731
-    ours, theirs = [], []
+    ours, theirs, gaps = [], [], []
     print("\n  per episode: max |position RLSchool - wac| (m) over steps 0-100 / 201-1000 / all; "
           "mean |dev| x / y / z, 201-1000, RLSchool and wac")
     for i in sorted(wac_eps)[: args.episodes]:
@@ -760,6 +766,9 @@ def paired(args, env, policy, nt, settle, target, band, success_fraction):
         theirs.append(te)
         n = min(len(pos), len(e["pos"]))
         d = np.abs(e["pos"][:n] - pos[:n]).max(axis=1)
+        gaps.append({"episode": i, "steps_compared": int(n), "max_0_100": float(d[:101].max()),
+                     "max_all": float(d.max()), "crash_rlschool": e["crashed"],
+                     "crash_wac": crashed})
         a = metrics([e], nt, settle, target, band, success_fraction)["per_episode"][0]
         b = metrics([te], nt, settle, target, band, success_fraction)["per_episode"][0]
         f = lambda x: " / ".join(f"{y:.4f}" for y in x)  # noqa: E731
@@ -771,7 +780,53 @@ def paired(args, env, policy, nt, settle, target, band, success_fraction):
     mt = metrics(theirs, nt, settle, target, band, success_fraction)
     print_metrics(mo, "RLSchool, from wac eval's start states")
     print_metrics(mt, "wac eval (from its log, positions rounded to 1e-6)")
+    print(f"\n  largest |position RLSchool - wac| over every step of every episode: "
+          f"{max(g['max_all'] for g in gaps):.2e} m")
+    mo["position_gap"] = gaps
     return mo, mt
+
+
+def ks_two_sample(a, b):
+    """Two-sample Kolmogorov-Smirnov statistic D and its asymptotic p-value."""
+    a, b = np.sort(a), np.sort(b)
+    grid = np.concatenate([a, b])
+    d = np.max(np.abs(np.searchsorted(a, grid, side="right") / len(a)
+                      - np.searchsorted(b, grid, side="right") / len(b)))
+    en = math.sqrt(len(a) * len(b) / (len(a) + len(b)))
+    lam = (en + 0.12 + 0.11 / en) * d
+    p = 2.0 * sum((-1) ** (k - 1) * math.exp(-2.0 * k * k * lam * lam) for k in range(1, 101))
+    return float(d), float(min(max(p, 0.0), 1.0))
+
+
+def check_kicks(args, env):
+    """RLSchool's own reset draws against the start kicks of a `wac eval` log (step 0)."""
+    logs = read_mcap_states(args.check_kicks)
+    topic = sorted(logs)[0]
+    wac = {"v": [], "w": []}
+    for ep in logs[topic].values():
+        m = ep[0]
+        wac["v"].append([m["velocity"][k] for k in "xyz"])
+        wac["w"].append([m["rates"][k] for k in "xyz"])
+    n = len(wac["v"])
+    ours = {"v": [], "w": []}
+    for i in range(n):
+        np.random.seed([args.seed, i])
+        env.reset()
+        ours["v"].append(np.array(env.simulator.global_velocity, dtype=np.float64))
+        ours["w"].append(np.array(env.simulator.body_angular_velocity, dtype=np.float64))
+    print(f"\nstart kicks: {n} RLSchool resets (np.random.seed([{args.seed}, i])) against the "
+          f"{n} episode starts of {args.check_kicks} ({topic})")
+    print("  quantity      RLSchool mean  std     wac mean  std     KS D    p")
+    for key, name in (("v", "v"), ("w", "omega")):
+        a, b = np.array(ours[key]), np.array(wac[key])
+        for k, axis in enumerate("xyz"):
+            d, p = ks_two_sample(a[:, k], b[:, k])
+            print(f"  {name + '_' + axis:12s} {a[:, k].mean():+.4f}  {a[:, k].std():.4f}  "
+                  f"{b[:, k].mean():+.4f}  {b[:, k].std():.4f}  {d:.4f}  {p:.3f}")
+        d, p = ks_two_sample(np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1))
+        print(f"  |{name}|{'':{11 - len(name)}s} {np.linalg.norm(a, axis=1).mean():+.4f}  "
+              f"{np.linalg.norm(a, axis=1).std():.4f}  {np.linalg.norm(b, axis=1).mean():+.4f}  "
+              f"{np.linalg.norm(b, axis=1).std():.4f}  {d:.4f}  {p:.3f}")
 
 
 def shutil_which(cmd):
@@ -808,6 +863,8 @@ def main():
                     help="fly from the start states of a `wac eval --out` log instead (paired "
                          "with wac's episodes; set eval.mcap_episodes to log them all)")
     ap.add_argument("--mcap-model", help="the model's frame name in that log")
+    ap.add_argument("--check-kicks", metavar="EVAL.mcap",
+                    help="compare RLSchool's reset draws with the start kicks of a wac eval log")
     ap.add_argument("--force", action="store_true",
                     help="fly even if the checkpoint's airframe or task differs from RLSchool's")
     args = ap.parse_args()
@@ -846,6 +903,9 @@ def main():
     print(f"action map   {amap.kind}: U_h {amap.u_h:.6f} V, s {amap.s} V, S - s {amap.c} V, "
           f"clipped to [{amap.lo}, {amap.hi}] V")
 
+    if args.check_kicks:
+        check_kicks(args, env)
+        return
     if args.check_obs:
         check_obs(args, env, config, folder, model, policy, nt)
         return

@@ -3,6 +3,7 @@
 reports (report.json), one pair per policy.
 
     python rlschool_table.py LABEL=RLSCHOOL.json:WAC_DIR/report.json[:MODEL] ...
+    python rlschool_table.py paired:LABEL=PAIRED.json ...   # a --starts-from result
 
 MODEL picks the model of the report by name (default: the first that is not `pid`; `pid` for
 the PID's row). Only the standard library is used.
@@ -55,6 +56,26 @@ def rls_row(path):
     }
 
 
+def paired_rows(path):
+    """A --starts-from result: (RLSchool row, wac row, largest position gap or None)."""
+    with open(path) as fh:
+        m = json.load(fh)
+    rows = []
+    for side in ("rlschool", "wac"):
+        x = m[side]
+        rows.append({
+            "episodes": x["episodes"], "crashes": x["crashes"],
+            "mean_abs": x["steady"]["mean_abs"], "max_abs": x["steady"]["max_abs"],
+            "max_all": x["max_abs_all_steps"], "tib": x["time_in_band"],
+            "hold": x["horizontal_hold"], "success": x["hover_success"],
+            "ok_eps": x["successful_episodes"], "ret": x["mean_return"],
+            "ret_sd": x["std_return"], "se": None,
+        })
+    gaps = m["rlschool"].get("position_gap")
+    gap = max(g["max_all"] for g in gaps) if gaps else None
+    return rows[0], rows[1], gap
+
+
 def fmt(label, sim, r):
     f3 = lambda v: " / ".join(f"{x:.4f}" for x in v)  # noqa: E731
     f2 = lambda v: " / ".join(f"{x:.3f}" for x in v)  # noqa: E731
@@ -73,6 +94,12 @@ def main():
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for arg in sys.argv[1:]:
         label, rest = arg.split("=", 1)
+        if label.startswith("paired:"):
+            a, b, gap = paired_rows(rest)
+            g = f", largest position gap {gap:.1e} m" if gap is not None else ""
+            print(fmt(label[7:], f"RLSchool 1.0.3, wac's starts{g}", a))
+            print(fmt(label[7:], "wac eval (its log)", b))
+            continue
         parts = rest.split(":")
         rls, wac = parts[0], parts[1]
         model = parts[2] if len(parts) > 2 else None
