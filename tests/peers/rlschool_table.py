@@ -4,6 +4,7 @@ reports (report.json), one pair per policy.
 
     python rlschool_table.py LABEL=RLSCHOOL.json:WAC_DIR/report.json[:MODEL] ...
     python rlschool_table.py paired:LABEL=PAIRED.json ...   # a --starts-from result
+    python rlschool_table.py ratio:LABEL=POLICY.json:PID.json:WAC_DIR/report.json ...
 
 MODEL picks the model of the report by name (default: the first that is not `pid`; `pid` for
 the PID's row). Only the standard library is used.
@@ -92,7 +93,10 @@ def main():
           "all steps (m) | time in band | horizontal hold | hover success (episodes) | "
           "return |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    ratios = [a for a in sys.argv[1:] if a.startswith("ratio:")]
     for arg in sys.argv[1:]:
+        if arg.startswith("ratio:"):
+            continue
         label, rest = arg.split("=", 1)
         if label.startswith("paired:"):
             a, b, gap = paired_rows(rest)
@@ -105,6 +109,26 @@ def main():
         model = parts[2] if len(parts) > 2 else None
         print(fmt(label, "RLSchool 1.0.3", rls_row(rls)))
         print(fmt(label, "wac eval", wac_row(wac, model)))
+    if ratios:
+        ratio_table(ratios)
+
+
+def ratio_table(args):
+    """ratio:LABEL=POLICY.json:PID.json:WAC_DIR/report.json: the policy's mean |dev| over the
+    PID's on the same starts, in RLSchool (both --json runs) and in `wac eval` (the report's
+    model and its `pid` row)."""
+    print()
+    print("| policy | mean \\|dev\\| / PID's, x / y / z: RLSchool (its starts) | "
+          "`wac eval` (its starts) |")
+    print("| --- | --- | --- |")
+    for arg in args:
+        label, rest = arg[6:].split("=", 1)
+        pol, pid, wac = rest.split(":")
+        a, b = rls_row(pol), rls_row(pid)
+        c, d = wac_row(wac, None), wac_row(wac, "pid")
+        r1 = " / ".join(f"{x / y:.2f}" for x, y in zip(a["mean_abs"], b["mean_abs"]))
+        r2 = " / ".join(f"{x / y:.2f}" for x, y in zip(c["mean_abs"], d["mean_abs"]))
+        print(f"| {label} | {r1} | {r2} |")
 
 
 if __name__ == "__main__":
