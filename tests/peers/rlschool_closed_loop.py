@@ -10,6 +10,8 @@ only); its renderer is never imported.
     python rlschool_closed_loop.py CHECKPOINT [--episodes 50] [--seed 0] [--json OUT.json]
     python rlschool_closed_loop.py CHECKPOINT --check-obs [--wac BIN] [--obs-dump BIN]
     python rlschool_closed_loop.py CHECKPOINT --controller pid     # the nominal PID instead
+    python rlschool_closed_loop.py CHECKPOINT --starts-from EVAL.mcap  # wac eval's starts
+    python rlschool_closed_loop.py CHECKPOINT --check-kicks EVAL.mcap  # reset distributions
 
 CHECKPOINT is a checkpoint folder (model.safetensors + config.toml), a `model.safetensors`
 file, or a run folder (then, as `wac eval`: checkpoints/best, else checkpoints/latest).
@@ -841,7 +843,8 @@ def main():
     root = os.path.abspath(os.path.join(here, "..", ".."))
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("checkpoint", help="checkpoint folder, model.safetensors or run folder")
-    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--episodes", type=int, default=50,
+                    help="episodes to fly (with --starts-from: at most this many of the log's)")
     ap.add_argument("--seed", type=int, default=0,
                     help="episode i's kick: np.random.seed([SEED, i]) before RLSchool's reset")
     ap.add_argument("--controller", choices=["actor", "pid"], default="actor",
@@ -850,7 +853,8 @@ def main():
     ap.add_argument("--json", help="write the metrics (and per-episode rows) here")
     ap.add_argument("--check-obs", action="store_true",
                     help="compare the observation and the sensor values with wac's instead")
-    ap.add_argument("--check-episodes", type=int, default=3)
+    ap.add_argument("--check-episodes", type=int, default=3,
+                    help="closed-loop episodes of --check-obs")
     ap.add_argument("--wac", default=os.environ.get("WAC_BIN", "wac"),
                     help="the wac binary for `wac sim` (default $WAC_BIN or wac)")
     ap.add_argument("--obs-dump", default=os.environ.get(
@@ -858,7 +862,9 @@ def main():
         help="the wac-obs-dump binary (tests/peers/wac_obs_dump; default: built with "
              "--target-dir target/peer-obs-dump)")
     ap.add_argument("--fixtures", default=os.environ.get(
-        "WAC_RLSCHOOL_FIXTURES", os.path.join(root, "..", "shared", "fixtures", "rlschool")))
+        "WAC_RLSCHOOL_FIXTURES", os.path.join(root, "..", "shared", "fixtures", "rlschool")),
+        help="RLSchool recordings for --check-obs (default $WAC_RLSCHOOL_FIXTURES or "
+             "../shared/fixtures/rlschool)")
     ap.add_argument("--starts-from", metavar="EVAL.mcap",
                     help="fly from the start states of a `wac eval --out` log instead (paired "
                          "with wac's episodes; set eval.mcap_episodes to log them all)")
