@@ -954,15 +954,7 @@ mod tests {
         let critic_loss = ac.critic_loss_grad(b, &y).0;
         let g = ac.ws.cgrad.clone();
         ac.critic_opt.step(ac.critic.params_mut(), &g);
-        let actor_loss = ac.actor_loss_grad(b, bc).0;
-        let g = ac.ws.agrad.clone();
-        ac.actor_opt.step(ac.actor.params_mut(), &g);
-        let (a, c) = (ac.actor.clone(), ac.critic.clone());
-        ac.actor_target.as_mut().unwrap().soft_update_from(&a, 0.01);
-        ac.critic_target
-            .as_mut()
-            .unwrap()
-            .soft_update_from(&c, 0.01);
+        let actor_loss = actor_step_and_targets_by_hand(ac, b, bc);
         [
             y.iter().map(|v| f64::from(*v)).sum::<f64>() / n as f64,
             critic_loss,
@@ -1013,15 +1005,7 @@ mod tests {
         tw.critic
             .backward(&b.s, &b.a, &mut tape, &dq, CriticGrads::params(&mut g2));
         tw.opt.step(tw.critic.params_mut(), &g2);
-        let actor_loss = ac.actor_loss_grad(b, None).0;
-        let g = ac.ws.agrad.clone();
-        ac.actor_opt.step(ac.actor.params_mut(), &g);
-        let (a, c) = (ac.actor.clone(), ac.critic.clone());
-        ac.actor_target.as_mut().unwrap().soft_update_from(&a, 0.01);
-        ac.critic_target
-            .as_mut()
-            .unwrap()
-            .soft_update_from(&c, 0.01);
+        let actor_loss = actor_step_and_targets_by_hand(ac, b, None);
         let tw = ac.twin.as_mut().unwrap();
         let c2 = tw.critic.clone();
         tw.target.soft_update_from(&c2, 0.01);
@@ -1031,6 +1015,25 @@ mod tests {
             twin_loss,
             actor_loss,
         ]
+    }
+
+    /// The per-kernel actor step (loss, gradient, Adam) and the soft update (tau 0.01) of the
+    /// actor's and Q1's targets, as the reference of the pool-jobs tests. Returns the actor loss.
+    fn actor_step_and_targets_by_hand(
+        ac: &mut ActorCritic<f32>,
+        b: &Minibatch<f32>,
+        bc: Option<BcTerm>,
+    ) -> f64 {
+        let actor_loss = ac.actor_loss_grad(b, bc).0;
+        let g = ac.ws.agrad.clone();
+        ac.actor_opt.step(ac.actor.params_mut(), &g);
+        let (a, c) = (ac.actor.clone(), ac.critic.clone());
+        ac.actor_target.as_mut().unwrap().soft_update_from(&a, 0.01);
+        ac.critic_target
+            .as_mut()
+            .unwrap()
+            .soft_update_from(&c, 0.01);
+        actor_loss
     }
 
     /// A deterministic minibatch of n samples (16 observations, 4 actions) with every field
