@@ -422,6 +422,18 @@ fn a_run_of_the_extended_layout_with_randomized_scenarios_resumes_exactly() {
         "wac.finetune=false", // the gain net's fine-tuning reads 16-value observations only
         "train.randomize.scenarios=[\"sensor-noise\", \"gust\", \"payload\"]",
     ];
+    let root = tempfile::tempdir().unwrap();
+    stopped_at_700_and_extended(&extra, root.path());
+    assert_same_run(
+        &root.path().join("straight"),
+        &root.path().join("extended"),
+        "ended at 700, extended to 1200",
+    );
+}
+
+/// Trains `root/straight` to STEPS, and `root/extended` to 700 steps then `--resume` to
+/// STEPS, both with the common SETS plus `extra`.
+fn stopped_at_700_and_extended(extra: &[&str], root: &Path) {
     let run = |dir: &Path, resume: bool, steps: &str| {
         let mut c = train_to(dir, resume, steps);
         for s in extra.iter().filter(|_| !resume) {
@@ -430,12 +442,10 @@ fn a_run_of_the_extended_layout_with_randomized_scenarios_resumes_exactly() {
         let out = output(&mut c);
         assert!(out.status.success(), "{}", common::text(&out));
     };
-    let root = tempfile::tempdir().unwrap();
-    let (want, got) = (root.path().join("straight"), root.path().join("extended"));
+    let (want, got) = (root.join("straight"), root.join("extended"));
     run(&want, false, STEPS);
     run(&got, false, "700");
     run(&got, true, STEPS);
-    assert_same_run(&want, &got, "ended at 700, extended to 1200");
 }
 
 /// A TD3 run (twin critics, the smoothing noise drawn from the learning stream, the policy
@@ -445,20 +455,10 @@ fn a_run_of_the_extended_layout_with_randomized_scenarios_resumes_exactly() {
 #[test]
 fn a_td3_run_resumes_exactly() {
     let extra = ["train.algo=td3", "train.actor_every=2"];
-    let run = |dir: &Path, resume: bool, steps: &str| {
-        let mut c = train_to(dir, resume, steps);
-        for s in extra.iter().filter(|_| !resume) {
-            c.args(["--set", s]);
-        }
-        let out = output(&mut c);
-        assert!(out.status.success(), "{}", common::text(&out));
-    };
     let root = tempfile::tempdir().unwrap();
-    let (want, got) = (root.path().join("straight"), root.path().join("extended"));
-    run(&want, false, STEPS);
     // 700 steps: updates at steps 150-700, 551 of them, so the next one steps the actor.
-    run(&got, false, "700");
-    run(&got, true, STEPS);
+    stopped_at_700_and_extended(&extra, root.path());
+    let (want, got) = (root.path().join("straight"), root.path().join("extended"));
     let model =
         wac::nn::TensorSet::load(&want.join("checkpoints/latest/model.safetensors")).unwrap();
     assert!(model.names().any(|n| n.starts_with("critic2_adam.")));
