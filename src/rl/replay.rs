@@ -164,7 +164,8 @@ impl<T: Float> Replay<T> {
 
     /// Draw `batch.len()` transitions uniformly with replacement into `batch`; their indices go
     /// to `idx` (for [`Replay::integrators`]). `timeout_is_terminal` folds truncation into the
-    /// terminal mask. Panics if the buffer is empty.
+    /// terminal mask. Panics if the buffer is empty or holds observations of another width than
+    /// the minibatch's.
     pub fn sample(
         &self,
         rng: &mut Rng,
@@ -174,6 +175,12 @@ impl<T: Float> Replay<T> {
     ) {
         assert!(self.len > 0, "sampling an empty replay buffer");
         let n = batch.len();
+        assert!(
+            batch.s.nrows() == self.obs_dim && batch.s2.nrows() == self.obs_dim,
+            "minibatch of {}-value observations from a replay buffer of {}-value ones",
+            batch.s.nrows(),
+            self.obs_dim
+        );
         idx.clear();
         idx.extend((0..n).map(|_| rng.random_range(0..self.len)));
         let copy = |dst: &mut [T], src: &[T], width: usize| {

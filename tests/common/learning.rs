@@ -15,8 +15,9 @@ use wac::seeding::{self, Rng};
 pub const FILL: usize = 4096;
 
 /// The learner of `algo` (`qac`, `ddpg`, `wac`) with the built-in configuration at batch size
-/// `batch`, a replay buffer of [`FILL`] random transitions (WAC's blend weight 0.5 on every
-/// one, so its behaviour-cloning term has work), and the learning random stream.
+/// `batch`, a replay buffer of [`FILL`] random transitions (observations as wide as the
+/// configured layout's; WAC's blend weight 0.5 on every one, so its behaviour-cloning term has
+/// work), and the learning random stream.
 #[allow(dead_code)] // the update bench uses learner_with only
 pub fn learner(algo: &str, batch: usize) -> (Box<dyn Learner>, Replay<Real>, Rng) {
     learner_with(algo, batch, &[])
@@ -40,9 +41,10 @@ pub fn learner_with(
     let learner = make_learner(&config, &mut rng).expect("learner");
     let mut replay = Replay::new(FILL);
     let mut u = |scale: f64| scale * (2.0 * rng.random::<f64>() - 1.0);
+    let dim = wac::observation::layout_dim(config.observation.layout);
     for i in 0..FILL {
-        let s: [f64; 16] = std::array::from_fn(|_| u(2.0));
-        let s2: [f64; 16] = std::array::from_fn(|_| u(2.0));
+        let s: Vec<f64> = (0..dim).map(|_| u(2.0)).collect();
+        let s2: Vec<f64> = (0..dim).map(|_| u(2.0)).collect();
         let a: [f64; 4] = std::array::from_fn(|_| u(1.0));
         let a_w: [f64; 4] = std::array::from_fn(|_| u(1.0));
         replay.push(&Transition {
