@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use wac::fly::protocol::{MAX_DATAGRAM_LEN, Message, Mode, Motors, Pose, decode, encode};
 
 mod common;
-use common::{text, wac};
+use common::{Reaped, text, wac};
 
 /// A free UDP port on 127.0.0.1 (bound and released).
 fn free_addr() -> SocketAddr {
@@ -81,8 +81,8 @@ fn wait_exit(child: &mut Child, within: Duration) -> std::process::ExitStatus {
 }
 
 /// Start `wac fly --controller pid --bind BIND --vehicle VEHICLE EXTRA...`, its output piped
-/// (to read when it has exited) or dropped.
-fn spawn_fly(bind: &str, vehicle: &str, extra: &[&str], piped: bool) -> Child {
+/// (to read when it has exited) or dropped; killed if the test fails before it is waited for.
+fn spawn_fly(bind: &str, vehicle: &str, extra: &[&str], piped: bool) -> Reaped {
     let io = || if piped { Stdio::piped() } else { Stdio::null() };
     common::command()
         .args([
@@ -98,6 +98,7 @@ fn spawn_fly(bind: &str, vehicle: &str, extra: &[&str], piped: bool) -> Child {
         .stdout(io())
         .stderr(io())
         .spawn()
+        .map(Reaped::new)
         .unwrap()
 }
 
@@ -125,7 +126,7 @@ fn fly_engaged_by_wac_cmd_then_sigterm_releases_and_finishes_the_log() {
         .unwrap();
     assert!(k.success());
     let status = wait_exit(&mut child, Duration::from_secs(10));
-    let out = child.wait_with_output().unwrap();
+    let out = child.into_child().wait_with_output().unwrap();
     assert!(status.success(), "{}", text(&out));
     stop.store(true, Ordering::Relaxed);
     let motors = v.join().unwrap();

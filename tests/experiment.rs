@@ -423,6 +423,7 @@ fn ctrl_c_writes_a_partial_summary_and_resume_completes_it() {
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
+        .map(common::Reaped::new)
         .unwrap();
     let first = dir.join("runs/ddpg-s0");
     let t0 = std::time::Instant::now();
@@ -440,7 +441,7 @@ fn ctrl_c_writes_a_partial_summary_and_resume_completes_it() {
             .unwrap()
             .success()
     );
-    let out = child.wait_with_output().unwrap();
+    let out = child.into_child().wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert_eq!(out.status.code(), Some(130), "{stdout}");
     assert!(stdout.contains("ddpg-s0 interrupted"), "{stdout}");

@@ -57,3 +57,41 @@ pub fn without_wall_column(path: &std::path::Path) -> String {
         .map(|l| l.rsplit_once(',').map_or(l, |(a, _)| a).to_string() + "\n")
         .collect()
 }
+
+/// A spawned `wac` process that is killed and reaped when the guard is dropped, so a failing
+/// test (a panic between spawn and wait) leaves no process running behind it (a `wac fly`
+/// would run forever). [`Reaped::into_child`] takes the process back to wait for it normally.
+pub struct Reaped(Option<std::process::Child>);
+
+impl Reaped {
+    pub fn new(child: std::process::Child) -> Self {
+        Reaped(Some(child))
+    }
+
+    /// The process, no longer killed on drop.
+    pub fn into_child(mut self) -> std::process::Child {
+        self.0.take().expect("the child is held until into_child")
+    }
+}
+
+impl std::ops::Deref for Reaped {
+    type Target = std::process::Child;
+    fn deref(&self) -> &Self::Target {
+        self.0.as_ref().expect("the child is held until into_child")
+    }
+}
+
+impl std::ops::DerefMut for Reaped {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        self.0.as_mut().expect("the child is held until into_child")
+    }
+}
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        if let Some(c) = self.0.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
