@@ -45,7 +45,7 @@ use crate::config::{Algo, Config, ConfigBuilder};
 use crate::error::{Error, Result};
 use crate::eval::EvalOptions;
 use crate::fsio;
-use crate::run_folder::{RunFolder, Summary, fresh_dir, utc_stamp};
+use crate::run_folder::{RunFolder, fresh_dir, utc_stamp};
 use crate::signals;
 use summary::{BuildOptions, RunInput};
 pub use summary::{ExperimentSummary, RunStatus};
@@ -289,17 +289,17 @@ fn last_line(path: &Path) -> String {
 
 /// One line about a finished run, from its `summary.json` (zeros if it cannot be read).
 fn finished_line(run_dir: &Path) -> String {
-    let s = RunFolder::at(run_dir).read_summary().ok();
-    let n = |f: fn(&Summary) -> u64| s.as_ref().map_or(0, f);
-    let fs = match s.as_ref().and_then(|s| s.first_success) {
+    let s = match RunFolder::at(run_dir).read_summary() {
+        Ok(s) => s,
+        Err(e) => return format!("but its summary cannot be read: {e}"),
+    };
+    let fs = match s.first_success {
         Some(f) => format!("hover success first at step {}", f.step),
         None => "no hover success".into(),
     };
     format!(
         "{} steps, {} episodes ({} crashed), {fs}",
-        n(|s| s.steps),
-        n(|s| s.episodes),
-        n(|s| s.crashes)
+        s.steps, s.episodes, s.crashes
     )
 }
 

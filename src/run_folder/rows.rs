@@ -8,6 +8,25 @@ use super::csv::{Column, Row, RowReader, RowWriter};
 use crate::error::{Error, Result};
 use crate::pid::N_ADJUSTABLE;
 
+/// serde for a float that may be NaN (a mean over no steps): JSON has no NaN, so serde_json
+/// writes it as `null`; this reads `null` back as NaN (and a number as itself), so a
+/// `summary.json` whose evaluation had no steady-window step reads back.
+pub(crate) mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_nan() {
+            s.serialize_none()
+        } else {
+            s.serialize_f64(*x)
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+}
+
 const fn req(name: &'static str) -> Column {
     Column::required(name)
 }
@@ -85,12 +104,17 @@ pub struct EvalRow {
     /// Mean return.
     pub return_mean: f64,
     /// Standard deviation of the return.
+    #[serde(with = "nan_as_null")]
     pub return_std: f64,
     /// Crashed episodes.
     pub crashes: u64,
-    /// Fraction of steady-window steps inside the height band.
+    /// Fraction of steady-window steps inside the height band (NaN: no episode reached the
+    /// steady window).
+    #[serde(with = "nan_as_null")]
     pub time_in_band: f64,
-    /// Mean horizontal distance from the start over the steady window, m.
+    /// Mean horizontal distance from the start over the steady window, m (NaN: no episode
+    /// reached the steady window).
+    #[serde(with = "nan_as_null")]
     pub horizontal_drift: f64,
     /// Mean horizontal distance from the start at the end of the episodes, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]

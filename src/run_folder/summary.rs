@@ -166,6 +166,34 @@ mod tests {
     }
 
     #[test]
+    fn an_evaluation_without_a_steady_window_step_reads_back() {
+        // Every evaluation episode crashed before step 200: the drift is a mean over no steps.
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = summary();
+        let e = crate::run_folder::EvalRow {
+            global_step: 2000,
+            return_mean: -300.0,
+            return_std: 100.0,
+            crashes: 10,
+            time_in_band: 0.0,
+            horizontal_drift: f64::NAN,
+            final_drift: Some(0.7),
+            mean_length: Some(120.0),
+            hover_success: Some(false),
+            wall_seconds: None,
+        };
+        s.final_eval = Some(e);
+        s.write(dir.path()).unwrap();
+        let text = std::fs::read_to_string(dir.path().join(FILE)).unwrap();
+        assert!(text.contains("\"horizontal_drift\": null"), "{text}");
+        let back = Summary::read(dir.path()).unwrap();
+        let f = back.final_eval.unwrap();
+        assert!(f.horizontal_drift.is_nan());
+        assert_eq!((f.crashes, f.final_drift), (10, Some(0.7)));
+        assert_eq!(back.steps, s.steps);
+    }
+
+    #[test]
     fn written_and_read_back() {
         let dir = tempfile::tempdir().unwrap();
         let s = summary();
