@@ -598,6 +598,8 @@ mod tests {
             steps_per_second: 0.0,
             update_mean_us: 1.0,
             decision_mean_us: 1.0,
+            threads: 1,
+            pool_parts_by_caller: 0.0,
             first_success: Some(FirstSuccess {
                 step: 1050,
                 wall_seconds: 21.25,

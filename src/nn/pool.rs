@@ -2,12 +2,18 @@
 //!
 //! A [`Pool`] is `threads - 1` persistent std threads plus the caller. [`Pool::run`] runs one
 //! job `f(i)` for every part `i` in `0..threads` (part 0 on the caller) and returns when all
-//! parts are done. Workers wait for the next job by spinning briefly (an update is six jobs of
-//! tens to hundreds of microseconds each, see below; too short for a sleep and wake-up between
-//! them), then yielding, then sleeping on a condition variable, so an idle pool costs nothing. Each part is claimed once
-//! per job; after its own part the caller claims and runs every part no worker has started, so
-//! on an oversubscribed machine (a worker not scheduled) a job costs what it costs on one
-//! thread instead of waiting for the worker.
+//! parts are done. Workers wait for the next job by spinning for [`SPIN_FOR`] (an update is six
+//! jobs of tens to hundreds of microseconds each, see below; too short for a sleep and wake-up
+//! between them), then yielding until [`YIELD_FOR`] has passed, then sleeping on a condition
+//! variable, so an idle pool costs nothing. The waits are measured in time, not in iterations:
+//! what one `pause` or one `sched_yield` costs differs tenfold between machines, and a worker
+//! whose budget ran out between two jobs of one update sleeps through the next ones (see
+//! [`Pool::stats`]). The spin reads the job counter without the `pause` instruction: under a
+//! hypervisor, pause loops make the virtual CPU give up its core (pause-loop exiting), which
+//! here made the worker miss nearly every job. Each part is claimed once per job; after its own
+//! part the caller claims and runs every part no worker has started, so on an oversubscribed
+//! machine (a worker not scheduled) a job costs what it costs on one thread instead of waiting
+//! for the worker.
 //!
 //! The network kernels (`nn::kernels`) split their work so that every output element is
 //! computed by the same instructions in the same order whatever the split: the GEMMs of the
@@ -33,11 +39,54 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, OnceLock, TryLockError};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
-/// Spins of a waiting thread before it starts yielding.
-const SPINS: u32 = 2_000;
-/// Yields of a waiting worker before it sleeps.
-const YIELDS: u32 = 200;
+/// How long a waiting thread spins before it starts yielding.
+pub const SPIN_FOR: Duration = Duration::from_micros(100);
+/// How long a waiting worker waits (spinning, then yielding) before it sleeps: longer than a
+/// whole update on one thread plus an environment step, so a worker stays awake between the
+/// jobs of a training run and sleeps only in its pauses (evaluations, checkpoints).
+pub const YIELD_FOR: Duration = Duration::from_millis(3);
+
+/// How a waiting thread waits, by the time it has waited so far.
+#[derive(Debug)]
+struct Waiting {
+    since: Instant,
+    polls: u32,
+}
+
+#[derive(Debug, PartialEq, Eq)]
+enum Wait {
+    Spin,
+    Yield,
+    Sleep,
+}
+
+impl Waiting {
+    fn new() -> Self {
+        Waiting {
+            since: Instant::now(),
+            polls: 0,
+        }
+    }
+
+    /// What to do before the next poll (the clock is read every 64 polls).
+    fn next(&mut self) -> Wait {
+        self.polls = self.polls.wrapping_add(1);
+        if !self.polls.is_multiple_of(64) {
+            return Wait::Spin;
+        }
+        let waited = self.since.elapsed();
+        if waited < SPIN_FOR {
+            Wait::Spin
+        } else if waited < YIELD_FOR {
+            std::thread::yield_now();
+            Wait::Yield
+        } else {
+            Wait::Sleep
+        }
+    }
+}
 
 /// One job: `f(part)` for every part. The pointer is valid while the job runs (see `run`).
 type Job = *const (dyn Fn(usize) + Sync);
@@ -56,6 +105,9 @@ struct Inner {
     panicked: AtomicBool,
     /// Workers asleep (or about to be) on `wake`.
     sleepers: AtomicUsize,
+    /// Jobs run on more than one thread, and their worker parts the caller ran itself.
+    jobs: AtomicU64,
+    stolen: AtomicU64,
     lock: Mutex<()>,
     wake: Condvar,
     stop: AtomicBool,
@@ -77,6 +129,13 @@ impl Inner {
 // which cannot finish before that part does. Everything else is atomics, a mutex and a condvar.
 unsafe impl Sync for Inner {}
 unsafe impl Send for Inner {}
+
+/// What [`Pool::stats`] counts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PoolStats {
+    pub jobs: u64,
+    pub parts_run_by_caller: u64,
+}
 
 /// A pool of `threads` parts: the caller plus `threads - 1` workers.
 pub struct Pool {
@@ -103,6 +162,8 @@ impl Pool {
             finished: AtomicUsize::new(0),
             panicked: AtomicBool::new(false),
             sleepers: AtomicUsize::new(0),
+            jobs: AtomicU64::new(0),
+            stolen: AtomicU64::new(0),
             lock: Mutex::new(()),
             wake: Condvar::new(),
             stop: AtomicBool::new(false),
@@ -127,6 +188,16 @@ impl Pool {
     /// Number of parts a job is split into.
     pub fn threads(&self) -> usize {
         self.threads
+    }
+
+    /// Jobs run so far with more than one part, and how many of their worker parts the caller
+    /// ran itself because no worker had started them (a worker not scheduled, or asleep). A
+    /// share of stolen parts near 1 means the extra threads did not help.
+    pub fn stats(&self) -> PoolStats {
+        PoolStats {
+            jobs: self.inner.jobs.load(Ordering::Relaxed),
+            parts_run_by_caller: self.inner.stolen.load(Ordering::Relaxed),
+        }
     }
 
     /// Run `f(part)` for every part in `0..threads()` and return when all are done; part 0 runs
@@ -161,8 +232,10 @@ impl Pool {
         let mut mine = catch_unwind(AssertUnwindSafe(|| f(0)));
         // Parts no worker has claimed yet (a busy machine: the worker is not running) are done
         // here: the result is the same whoever runs a part.
+        inner.jobs.fetch_add(1, Ordering::Relaxed);
         for p in 1..self.threads {
             if inner.claim(p, g) {
+                inner.stolen.fetch_add(1, Ordering::Relaxed);
                 let r = catch_unwind(AssertUnwindSafe(|| f(p)));
                 if mine.is_ok() {
                     mine = r;
@@ -171,12 +244,10 @@ impl Pool {
             }
         }
         let want = self.threads - 1;
-        let mut spins = 0u32;
+        let mut waiting = Waiting::new();
         while inner.finished.load(Ordering::Acquire) < want {
-            if spins < SPINS {
-                spins += 1;
-                std::hint::spin_loop();
-            } else {
+            // A worker is running its part: spin, then yield (never sleep: it will finish).
+            if waiting.next() == Wait::Sleep {
                 std::thread::yield_now();
             }
         }
@@ -235,19 +306,14 @@ fn worker(inner: &Inner, part: usize) {
     let mut seen = 0u64;
     loop {
         // Wait for a new job: spin, then yield, then sleep.
-        let mut waited = 0u32;
+        let mut waiting = Waiting::new();
         loop {
             let g = inner.generation.load(Ordering::Acquire);
             if g != seen {
                 seen = g;
                 break;
             }
-            waited += 1;
-            if waited < SPINS {
-                std::hint::spin_loop();
-            } else if waited < SPINS + YIELDS {
-                std::thread::yield_now();
-            } else {
+            if waiting.next() == Wait::Sleep {
                 let l = inner.lock.lock().unwrap_or_else(|p| p.into_inner());
                 inner.sleepers.fetch_add(1, Ordering::SeqCst);
                 let l = if inner.generation.load(Ordering::SeqCst) == seen {
@@ -257,7 +323,7 @@ fn worker(inner: &Inner, part: usize) {
                 };
                 inner.sleepers.fetch_sub(1, Ordering::SeqCst);
                 drop(l);
-                waited = SPINS;
+                waiting = Waiting::new();
             }
         }
         if inner.stop.load(Ordering::SeqCst) {
@@ -374,6 +440,38 @@ mod tests {
         assert_eq!(part_range(10, 3, 0), 0..4);
         assert_eq!(part_range(10, 3, 1), 4..7);
         assert_eq!(part_range(10, 3, 2), 7..10);
+    }
+
+    #[test]
+    fn waiting_spins_then_yields_then_sleeps_by_the_clock() {
+        let mut w = Waiting::new();
+        let first: Vec<Wait> = (0..64).map(|_| w.next()).collect();
+        assert!(
+            first.iter().all(|x| *x == Wait::Spin),
+            "the first polls spin"
+        );
+        std::thread::sleep(SPIN_FOR);
+        let mid: Vec<Wait> = (0..64).map(|_| w.next()).collect();
+        assert_eq!(mid.iter().filter(|x| **x == Wait::Yield).count(), 1);
+        std::thread::sleep(YIELD_FOR);
+        let late: Vec<Wait> = (0..64).map(|_| w.next()).collect();
+        assert_eq!(late.iter().filter(|x| **x == Wait::Sleep).count(), 1);
+    }
+
+    #[test]
+    fn stats_count_jobs_and_the_parts_the_caller_ran() {
+        let pool = Pool::new(2);
+        for _ in 0..100 {
+            pool.run(&|_| {});
+        }
+        let s = pool.stats();
+        assert_eq!(s.jobs, 100);
+        assert!(s.parts_run_by_caller <= 100);
+        assert_eq!(
+            Pool::new(1).stats(),
+            PoolStats::default(),
+            "one thread: no jobs split"
+        );
     }
 
     #[test]

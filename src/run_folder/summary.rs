@@ -61,6 +61,14 @@ pub struct Summary {
     pub update_mean_us: f64,
     /// Mean time of one decision (acting on one observation), us.
     pub decision_mean_us: f64,
+    /// Threads the update ran on (`--threads`; 0 in files written before the field existed).
+    #[serde(default)]
+    pub threads: usize,
+    /// Of the worker parts of the update's split jobs in this process, the share the training
+    /// thread ran itself because no worker had started them (`nn::pool::Pool::stats`): 0 with
+    /// one thread; near 1 when the other threads did not help (no free core).
+    #[serde(default)]
+    pub pool_parts_by_caller: f64,
     /// When hover success first held (step, wall time, episodes).
     pub first_success: Option<FirstSuccess>,
     /// Evaluations made.
@@ -155,6 +163,8 @@ mod tests {
             steps_per_second: 500.0,
             update_mean_us: 250.0,
             decision_mean_us: 12.0,
+            threads: 2,
+            pool_parts_by_caller: 0.25,
             first_success: None,
             evaluations: 2,
             successful_evaluations: 1,
