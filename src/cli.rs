@@ -1279,7 +1279,7 @@ mod tests {
         };
         let e = error(a.config());
         assert!(
-            e.contains("--config papr: no such file and no built-in preset of that name (built-in: wac, ddpg, qac, paper, teacher, classic, td3)"),
+            e.contains("--config papr: no such file and no built-in preset of that name (built-in: wac, ddpg, qac, paper, teacher, classic, td3, scratch)"),
             "{e}"
         );
     }

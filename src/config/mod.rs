@@ -72,7 +72,7 @@ pub const AIRFRAMES: [(&str, &str); 2] = [
 ];
 
 /// The presets of `configs/`, embedded: `--config NAME` uses one when no file NAME exists.
-pub const PRESETS: [(&str, &str); 7] = [
+pub const PRESETS: [(&str, &str); 8] = [
     ("wac", DEFAULT_TOML),
     ("ddpg", include_str!("../../configs/ddpg.toml")),
     ("qac", include_str!("../../configs/qac.toml")),
@@ -80,6 +80,7 @@ pub const PRESETS: [(&str, &str); 7] = [
     ("teacher", include_str!("../../configs/teacher.toml")),
     ("classic", include_str!("../../configs/classic.toml")),
     ("td3", include_str!("../../configs/td3.toml")),
+    ("scratch", include_str!("../../configs/scratch.toml")),
 ];
 
 /// The text of preset `name`, a configuration or an airframe preset (also accepts
@@ -254,6 +255,16 @@ mod tests {
         assert_eq!(c.train.shaping, pp.train.shaping);
         assert_eq!((c.wac.bc_weight, c.wac.bc_floor), (1.0, 0.0));
         assert_eq!(c.task.action_map, ActionMap::Parl);
+        // `--config scratch` is QAC at batch 64 on the classic task, observation and reward.
+        let mut scratch = ConfigBuilder::new();
+        scratch
+            .overlay_str(preset_text("scratch"), "scratch")
+            .unwrap();
+        let s = scratch.build().unwrap();
+        assert_eq!(s.task, c.task);
+        assert_eq!(s.observation, c.observation);
+        assert_eq!(s.train.shaping, c.train.shaping);
+        assert_eq!((s.train.algo, s.train.batch_size), (Algo::Qac, 64));
     }
 
     fn preset_text(name: &str) -> &'static str {
