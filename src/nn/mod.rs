@@ -17,6 +17,7 @@
 pub mod adam;
 pub mod critic;
 pub mod float;
+pub(crate) mod gemm;
 pub mod infer;
 pub(crate) mod kernels;
 pub mod mlp;

@@ -1,0 +1,792 @@
+//! The networks' own small GEMM: `C <- alpha A B + beta C` for strided f32 and f64 matrices,
+//! with no heap allocation and no packing of B (the shapes here are small: weights of 64 x 64
+//! and less, batches of 64 to 256 columns).
+//!
+//! **Arithmetic.** Every element of C is computed the same way wherever it lies in C (full
+//! tile or edge, first or last part of a split): one accumulator starting at +0, then
+//! `acc <- a_ik b_kj + acc` for k in order, then `c <- alpha acc` when beta is zero (C is not
+//! read, so NaN garbage is overwritten, as BLAS does) or `c <- alpha acc + beta c`. So a GEMM
+//! over some columns (or rows) of C gives the bits the whole GEMM gives there, which is what
+//! makes the split kernels of [`crate::nn::kernels`] bit-identical for every thread count.
+//! Two implementations, picked once per process by the CPU:
+//!
+//! * x86_64 with AVX2 and FMA: every multiply-add is fused (one rounding), in vector lanes or
+//!   scalar; `alpha acc + beta c` is `fma(alpha, acc, beta c)`. These are the operations and
+//!   the order of matrixmultiply's FMA kernel (0.3, k up to its block of 256), the GEMM used
+//!   before, so the training numbers did not change on such a CPU.
+//! * anything else: the portable kernel, plain multiplies and adds (two roundings each, which
+//!   LLVM vectorises for the baseline target).
+//!
+//! **Method.** C is taken with unit row stride (the problem is transposed, `C^T = B^T A^T`, when
+//! only its column stride is 1). It is computed in tiles of MR rows x [`NR`] columns held in
+//! registers; for each k the tile loads MR consecutive values of A's column k and broadcasts
+//! NR values of B's row k. A is read in place when its row stride is 1 (the backward passes'
+//! `W^T`, the weight gradients' inputs): full vectors, the last partial panel by masked loads.
+//! Otherwise (the forward pass's row-major `W`) each panel of MR rows is first copied into a
+//! stack buffer, transposed, when k is at most [`KMAX`]; beyond that a scalar loop with the
+//! same arithmetic runs. B is never copied and may have any strides; the last columns of a
+//! tile that C does not have repeat the last real column and are not stored.
+
+use crate::nn::float::Float;
+
+/// Columns of C per register tile.
+const NR: usize = 6;
+/// Largest k for which an A panel is copied to the stack; larger ones take the scalar loop.
+const KMAX: usize = 512;
+
+/// One GEMM's arguments: C (m x n) <- alpha A (m x k) B (k x n) + beta C, element (i, j) of A at
+/// `a + i rsa + j csa` (likewise B and C).
+#[derive(Clone, Copy, Debug)]
+struct Problem<T> {
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: T,
+    a: *const T,
+    rsa: isize,
+    csa: isize,
+    b: *const T,
+    rsb: isize,
+    csb: isize,
+    beta: T,
+    c: *mut T,
+    rsc: isize,
+    csc: isize,
+}
+
+impl<T: Copy> Problem<T> {
+    /// The same product with C given unit row stride where possible: `C^T = B^T A^T` when only
+    /// C's column stride is 1. Depends on the strides only, never on the sizes.
+    fn oriented(self) -> Self {
+        if self.rsc != 1 && self.csc == 1 {
+            Problem {
+                m: self.n,
+                n: self.m,
+                a: self.b,
+                rsa: self.csb,
+                csa: self.rsb,
+                b: self.a,
+                rsb: self.csa,
+                csb: self.rsa,
+                rsc: self.csc,
+                csc: self.rsc,
+                ..self
+            }
+        } else {
+            self
+        }
+    }
+}
+
+/// `C <- alpha A B + beta C` in f32 (see the module doc). C is not read when beta is zero.
+///
+/// # Safety
+/// Every element addressed by the sizes and strides lies inside a live allocation, and C does
+/// not overlap A or B (nor itself: distinct (i, j) address distinct elements).
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn sgemm(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: *const f32,
+    rsa: isize,
+    csa: isize,
+    b: *const f32,
+    rsb: isize,
+    csb: isize,
+    beta: f32,
+    c: *mut f32,
+    rsc: isize,
+    csc: isize,
+) {
+    let p = Problem {
+        m,
+        k,
+        n,
+        alpha,
+        a,
+        rsa,
+        csa,
+        b,
+        rsb,
+        csb,
+        beta,
+        c,
+        rsc,
+        csc,
+    };
+    let p = p.oriented();
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_avx512() && p.k > 0 && (p.rsa == 1 || p.k <= KMAX) {
+            // SAFETY: the CPU has AVX-512F and FMA (checked); k > 0 and A in place or short
+            // enough for the stack panel (checked); the addresses are the caller's guarantee.
+            unsafe { avx512::sgemm(p) };
+            return;
+        }
+        if has_avx2_fma() {
+            // SAFETY: the CPU has AVX2 and FMA (checked); the addresses are the caller's
+            // guarantee.
+            unsafe { avx2::sgemm(p) };
+            return;
+        }
+    }
+    // SAFETY: the caller's guarantee.
+    unsafe { portable(p) }
+}
+
+/// `C <- alpha A B + beta C` in f64, as [`sgemm`].
+///
+/// # Safety
+/// As [`sgemm`].
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn dgemm(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f64,
+    a: *const f64,
+    rsa: isize,
+    csa: isize,
+    b: *const f64,
+    rsb: isize,
+    csb: isize,
+    beta: f64,
+    c: *mut f64,
+    rsc: isize,
+    csc: isize,
+) {
+    let p = Problem {
+        m,
+        k,
+        n,
+        alpha,
+        a,
+        rsa,
+        csa,
+        b,
+        rsb,
+        csb,
+        beta,
+        c,
+        rsc,
+        csc,
+    };
+    let p = p.oriented();
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_avx512() && p.k > 0 && (p.rsa == 1 || p.k <= KMAX) {
+            // SAFETY: the CPU has AVX-512F and FMA (checked); k > 0 and A in place or short
+            // enough for the stack panel (checked); the addresses are the caller's guarantee.
+            unsafe { avx512::dgemm(p) };
+            return;
+        }
+        if has_avx2_fma() {
+            // SAFETY: the CPU has AVX2 and FMA (checked); the addresses are the caller's
+            // guarantee.
+            unsafe { avx2::dgemm(p) };
+            return;
+        }
+    }
+    // SAFETY: the caller's guarantee.
+    unsafe { portable(p) }
+}
+
+/// True when the running CPU has AVX2 and FMA (checked once, then cached by std).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub(crate) fn has_avx2_fma() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+}
+
+/// True when the running CPU has AVX-512F and FMA (checked once, then cached by std).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub(crate) fn has_avx512() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma")
+}
+
+/// Rows per tile of the portable kernel.
+const MR_P: usize = 8;
+
+/// The portable GEMM: tiles of [`MR_P`] x [`NR`] in plain arrays (LLVM vectorises the rows),
+/// A panels always copied to the stack (zero-padded), plain multiplies and adds.
+///
+/// # Safety
+/// As [`sgemm`], for `p` oriented.
+unsafe fn portable<T: Float>(p: Problem<T>) {
+    let Problem {
+        m,
+        k,
+        n,
+        alpha,
+        a,
+        rsa,
+        csa,
+        b,
+        rsb,
+        csb,
+        beta,
+        c,
+        rsc,
+        csc,
+    } = p;
+    let finish = |acc: T, cp: *mut T| {
+        // SAFETY: `cp` is an element of C (the caller's guarantee); read only when beta != 0.
+        unsafe {
+            *cp = if beta == T::zero() {
+                alpha * acc
+            } else {
+                alpha * acc + beta * *cp
+            };
+        }
+    };
+    if k > KMAX {
+        for i in 0..m as isize {
+            for j in 0..n as isize {
+                let mut acc = T::zero();
+                for l in 0..k as isize {
+                    // SAFETY: elements (i, l) of A and (l, j) of B (the caller's guarantee).
+                    acc += unsafe { *a.offset(i * rsa + l * csa) * *b.offset(l * rsb + j * csb) };
+                }
+                // SAFETY: element (i, j) of C.
+                finish(acc, unsafe { c.offset(i * rsc + j * csc) });
+            }
+        }
+        return;
+    }
+    let mut panel = [T::zero(); MR_P * KMAX];
+    let mut i0 = 0;
+    while i0 < m {
+        let mr = (m - i0).min(MR_P);
+        for l in 0..k {
+            for ii in 0..MR_P {
+                panel[l * MR_P + ii] = if ii < mr {
+                    // SAFETY: element (i0 + ii, l) of A.
+                    unsafe { *a.offset((i0 + ii) as isize * rsa + l as isize * csa) }
+                } else {
+                    T::zero()
+                };
+            }
+        }
+        let mut j0 = 0;
+        while j0 < n {
+            let nr = (n - j0).min(NR);
+            // SAFETY: columns j0..j0 + nr of B (the repeated last one included).
+            let bj: [*const T; NR] =
+                std::array::from_fn(|jj| unsafe { b.offset((j0 + jj.min(nr - 1)) as isize * csb) });
+            let mut acc = [[T::zero(); MR_P]; NR];
+            for l in 0..k {
+                let av = &panel[l * MR_P..l * MR_P + MR_P];
+                for jj in 0..NR {
+                    // SAFETY: element (l, j0 + jj) of B.
+                    let bv = unsafe { *bj[jj].offset(l as isize * rsb) };
+                    for ii in 0..MR_P {
+                        acc[jj][ii] += av[ii] * bv;
+                    }
+                }
+            }
+            for (jj, col) in acc.iter().enumerate().take(nr) {
+                for (ii, &x) in col.iter().enumerate().take(mr) {
+                    // SAFETY: element (i0 + ii, j0 + jj) of C.
+                    finish(x, unsafe {
+                        c.offset((i0 + ii) as isize * rsc + (j0 + jj) as isize * csc)
+                    });
+                }
+            }
+            j0 += NR;
+        }
+        i0 += MR_P;
+    }
+}
+
+/// The AVX2 + FMA kernels (f32 and f64 from one macro).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{KMAX, Problem};
+    /// Vectors of rows per tile (at most).
+    const NVM: usize = 2;
+    /// Columns per tile.
+    const NR: usize = 6;
+    use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
+
+    /// One GEMM driver and its register tiles for one float type.
+    macro_rules! avx2_gemm {
+        ($name:ident, $t:ty, $v:ty, $lanes:expr, $loadu:ident, $maskload:ident,
+         $fmadd:ident, $bcast:ident, $zero:ident, $mul:ident, $set1:ident, $storeu:ident,
+         $mask:expr) => {
+            /// The AVX2 + FMA GEMM (see the module doc), for `p` oriented.
+            ///
+            /// # Safety
+            /// The CPU has AVX2 and FMA; otherwise as [`super::sgemm`].
+            #[target_feature(enable = "avx2,fma")]
+            pub(super) unsafe fn $name(p: Problem<$t>) {
+                const L: usize = $lanes;
+                const MR: usize = NVM * L;
+                /// A stack panel of MR rows x KMAX, 32-byte aligned.
+                #[repr(C, align(32))]
+                struct Panel([MaybeUninit<$t>; MR * KMAX]);
+
+                /// `acc` of one tile into C: rows `i0..i0 + mr`, columns `j0..j0 + nr`.
+                #[target_feature(enable = "avx2,fma")]
+                #[inline]
+                unsafe fn store<const NV: usize>(
+                    p: &Problem<$t>,
+                    acc: &[[$v; NV]; NR],
+                    i0: usize,
+                    j0: usize,
+                    mr: usize,
+                    nr: usize,
+                ) {
+                    let (alpha, beta) = (p.alpha, p.beta);
+                    let (av, bv) = ($set1(alpha), $set1(beta));
+                    for jj in 0..nr {
+                        // SAFETY (whole block): elements (i0 + ii, j0 + jj) of C, ii < mr
+                        // (the caller's guarantee); C read only when beta != 0.
+                        unsafe {
+                            let cj = p.c.offset(i0 as isize * p.rsc + (j0 + jj) as isize * p.csc);
+                            if p.rsc == 1 && mr == NV * L {
+                                for v in 0..NV {
+                                    let cp = cj.add(v * L);
+                                    let x = acc[jj][v];
+                                    let r = if beta == 0.0 {
+                                        if alpha == 1.0 { x } else { $mul(av, x) }
+                                    } else {
+                                        $fmadd(av, x, $mul(bv, $loadu(cp)))
+                                    };
+                                    $storeu(cp, r);
+                                }
+                            } else {
+                                let mut tmp = [0.0 as $t; NVM * L];
+                                for v in 0..NV {
+                                    $storeu(tmp.as_mut_ptr().add(v * L), acc[jj][v]);
+                                }
+                                for (ii, &x) in tmp.iter().enumerate().take(mr) {
+                                    let cp = cj.offset(ii as isize * p.rsc);
+                                    *cp = if beta == 0.0 {
+                                        if alpha == 1.0 { x } else { alpha * x }
+                                    } else {
+                                        alpha.mul_add(x, beta * *cp)
+                                    };
+                                }
+                            }
+                        }
+                    }
+                }
+
+                /// One tile: rows of the panel at `a` (column l at `a + l lda`, NV vectors, the
+                /// lanes not in `mask` not loaded when MASKED), columns `j0..j0 + nr` of B.
+                #[target_feature(enable = "avx2,fma")]
+                #[inline]
+                unsafe fn tile<const NV: usize, const MASKED: bool>(
+                    p: &Problem<$t>,
+                    a: *const $t,
+                    lda: isize,
+                    mask: [__m256i; NVM],
+                    j0: usize,
+                    nr: usize,
+                ) -> [[$v; NV]; NR] {
+                    let mut acc = [[$zero(); NV]; NR];
+                    // SAFETY (whole block): columns j0..j0 + nr of B (the last one repeated up to
+                    // NR) and the panel's columns 0..k, the masked-off lanes not touched (the
+                    // caller's guarantee).
+                    unsafe {
+                        let bj: [*const $t; NR] = std::array::from_fn(|jj| {
+                            p.b.offset((j0 + jj.min(nr - 1)) as isize * p.csb)
+                        });
+                        let mut a = a;
+                        let mut off = 0isize;
+                        for _ in 0..p.k {
+                            let av: [$v; NV] = std::array::from_fn(|v| {
+                                if MASKED {
+                                    $maskload(a.add(v * L), mask[v])
+                                } else {
+                                    $loadu(a.add(v * L))
+                                }
+                            });
+                            for jj in 0..NR {
+                                let bv = $bcast(&*bj[jj].offset(off));
+                                for v in 0..NV {
+                                    acc[jj][v] = $fmadd(av[v], bv, acc[jj][v]);
+                                }
+                            }
+                            a = a.offset(lda);
+                            off += p.rsb;
+                        }
+                    }
+                    acc
+                }
+
+                /// Every tile of one panel of rows `i0..i0 + mr`.
+                #[target_feature(enable = "avx2,fma")]
+                #[inline]
+                unsafe fn panel<const NV: usize, const MASKED: bool>(
+                    p: &Problem<$t>,
+                    a: *const $t,
+                    lda: isize,
+                    i0: usize,
+                    mr: usize,
+                ) {
+                    let mask: [__m256i; NVM] =
+                        std::array::from_fn(|v| $mask(mr as i64 - (v * L) as i64));
+                    let mut j0 = 0;
+                    while j0 < p.n {
+                        let nr = (p.n - j0).min(NR);
+                        // SAFETY: the caller's guarantee, passed on.
+                        unsafe {
+                            let acc = tile::<NV, MASKED>(p, a, lda, mask, j0, nr);
+                            store::<NV>(p, &acc, i0, j0, mr, nr);
+                        }
+                        j0 += NR;
+                    }
+                }
+
+                let (m, k) = (p.m, p.k);
+                if k == 0 || (p.rsa != 1 && k > KMAX) {
+                    // The scalar loop: the same arithmetic, element by element.
+                    for i in 0..m as isize {
+                        for j in 0..p.n as isize {
+                            let mut acc: $t = 0.0;
+                            for l in 0..k as isize {
+                                // SAFETY: elements (i, l) of A and (l, j) of B.
+                                let (x, y) = unsafe {
+                                    (
+                                        *p.a.offset(i * p.rsa + l * p.csa),
+                                        *p.b.offset(l * p.rsb + j * p.csb),
+                                    )
+                                };
+                                acc = x.mul_add(y, acc);
+                            }
+                            // SAFETY: element (i, j) of C; read only when beta != 0.
+                            unsafe {
+                                let cp = p.c.offset(i * p.rsc + j * p.csc);
+                                *cp = if p.beta == 0.0 {
+                                    if p.alpha == 1.0 { acc } else { p.alpha * acc }
+                                } else {
+                                    p.alpha.mul_add(acc, p.beta * *cp)
+                                };
+                            }
+                        }
+                    }
+                    return;
+                }
+                let mut buf = Panel([MaybeUninit::uninit(); MR * KMAX]);
+                let mut i0 = 0;
+                while i0 < m {
+                    let mr = (m - i0).min(MR);
+                    let nv = mr.div_ceil(L);
+                    // SAFETY: row i0 of A (the caller's guarantee).
+                    let a0 = unsafe { p.a.offset(i0 as isize * p.rsa) };
+                    // SAFETY (all arms): the panel's rows are rows of A, its columns 0..k;
+                    // masked loads touch only the rows that exist; the stack panel is written
+                    // for every lane read (zeros past mr).
+                    unsafe {
+                        if p.rsa == 1 {
+                            match (nv, mr == nv * L) {
+                                (2, true) => panel::<2, false>(&p, a0, p.csa, i0, mr),
+                                (2, false) => panel::<2, true>(&p, a0, p.csa, i0, mr),
+                                (_, true) => panel::<1, false>(&p, a0, p.csa, i0, mr),
+                                (_, false) => panel::<1, true>(&p, a0, p.csa, i0, mr),
+                            }
+                        } else {
+                            let w = nv * L;
+                            let dst = buf.0.as_mut_ptr();
+                            for l in 0..k {
+                                for ii in 0..w {
+                                    let x = if ii < mr {
+                                        *a0.offset(ii as isize * p.rsa + l as isize * p.csa)
+                                    } else {
+                                        0.0
+                                    };
+                                    (*dst.add(l * w + ii)).write(x);
+                                }
+                            }
+                            let pa = buf.0.as_ptr() as *const $t;
+                            match nv {
+                                2 => panel::<2, false>(&p, pa, w as isize, i0, mr),
+                                _ => panel::<1, false>(&p, pa, w as isize, i0, mr),
+                            }
+                        }
+                    }
+                    i0 += MR;
+                }
+            }
+        };
+    }
+
+    /// Lanes `0..count` (clamped to 0..8) of an f32 vector, as a load mask.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn mask_f32(count: i64) -> __m256i {
+        let c = count.clamp(0, 8) as i32;
+        _mm256_cmpgt_epi32(
+            _mm256_set1_epi32(c),
+            _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+        )
+    }
+
+    /// Lanes `0..count` (clamped to 0..4) of an f64 vector, as a load mask.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn mask_f64(count: i64) -> __m256i {
+        let c = count.clamp(0, 4);
+        _mm256_cmpgt_epi64(_mm256_set1_epi64x(c), _mm256_setr_epi64x(0, 1, 2, 3))
+    }
+
+    avx2_gemm!(
+        sgemm,
+        f32,
+        __m256,
+        8,
+        _mm256_loadu_ps,
+        _mm256_maskload_ps,
+        _mm256_fmadd_ps,
+        _mm256_broadcast_ss,
+        _mm256_setzero_ps,
+        _mm256_mul_ps,
+        _mm256_set1_ps,
+        _mm256_storeu_ps,
+        mask_f32
+    );
+    avx2_gemm!(
+        dgemm,
+        f64,
+        __m256d,
+        4,
+        _mm256_loadu_pd,
+        _mm256_maskload_pd,
+        _mm256_fmadd_pd,
+        _mm256_broadcast_sd,
+        _mm256_setzero_pd,
+        _mm256_mul_pd,
+        _mm256_set1_pd,
+        _mm256_storeu_pd,
+        mask_f64
+    );
+}
+
+/// The AVX-512F kernels (f32 and f64 from one macro): the same driver as [`avx2`] with
+/// registers of 16 f32 (8 f64), 32 of them, and masked loads and stores for the edges.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::{KMAX, Problem};
+    use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
+    /// Vectors of rows per tile (at most).
+    const NVM: usize = 2;
+    /// Columns per full tile; the last tile of a panel takes 4, 8 or 12.
+    const NR: usize = 12;
+
+    /// One GEMM driver and its register tiles for one float type.
+    macro_rules! avx512_gemm {
+        ($name:ident, $t:ty, $v:ty, $mk:ty, $lanes:expr, $loadu:ident, $storeu:ident,
+         $fmadd:ident, $zero:ident, $mul:ident, $set1:ident) => {
+            /// The AVX-512F GEMM (see the module doc), for `p` oriented.
+            ///
+            /// # Safety
+            /// The CPU has AVX-512F; otherwise as [`super::sgemm`].
+            #[target_feature(enable = "avx512f,fma")]
+            pub(super) unsafe fn $name(p: Problem<$t>) {
+                const L: usize = $lanes;
+                const MR: usize = NVM * L;
+                /// A stack panel of MR rows x KMAX, 64-byte aligned.
+                #[repr(C, align(64))]
+                struct Panel([MaybeUninit<$t>; MR * KMAX]);
+
+                /// The load mask of lanes `0..count` (clamped to the vector).
+                #[inline(always)]
+                fn mask(count: i64) -> $mk {
+                    let c = count.clamp(0, L as i64) as u32;
+                    (((1u32 << c) - 1) & ((1u32 << L) - 1)) as $mk
+                }
+
+                /// `acc` of one tile into C: rows `i0..i0 + mr`, columns `j0..j0 + nr`.
+                #[target_feature(enable = "avx512f,fma")]
+                #[inline]
+                unsafe fn store<const NV: usize, const NT: usize>(
+                    p: &Problem<$t>,
+                    acc: &[[$v; NV]; NT],
+                    masks: &[$mk; NVM],
+                    i0: usize,
+                    j0: usize,
+                    mr: usize,
+                    nr: usize,
+                ) {
+                    let (alpha, beta) = (p.alpha, p.beta);
+                    let (av, bv) = ($set1(alpha), $set1(beta));
+                    for jj in 0..nr.min(NT) {
+                        // SAFETY (whole block): elements (i0 + ii, j0 + jj) of C, ii < mr
+                        // (the caller's guarantee), masked lanes not touched; C read only when
+                        // beta != 0.
+                        unsafe {
+                            let cj = p.c.offset(i0 as isize * p.rsc + (j0 + jj) as isize * p.csc);
+                            if p.rsc == 1 {
+                                for v in 0..NV {
+                                    let cp = cj.add(v * L);
+                                    let x = acc[jj][v];
+                                    let r = if beta == 0.0 {
+                                        if alpha == 1.0 { x } else { $mul(av, x) }
+                                    } else {
+                                        $fmadd(av, x, $mul(bv, $loadu(masks[v], cp)))
+                                    };
+                                    $storeu(cp, masks[v], r);
+                                }
+                            } else {
+                                let mut tmp = [0.0 as $t; NVM * L];
+                                for v in 0..NV {
+                                    $storeu(tmp.as_mut_ptr().add(v * L), !0, acc[jj][v]);
+                                }
+                                for (ii, &x) in tmp.iter().enumerate().take(mr) {
+                                    let cp = cj.offset(ii as isize * p.rsc);
+                                    *cp = if beta == 0.0 {
+                                        if alpha == 1.0 { x } else { alpha * x }
+                                    } else {
+                                        alpha.mul_add(x, beta * *cp)
+                                    };
+                                }
+                            }
+                        }
+                    }
+                }
+
+                /// One tile: NV vectors of rows of the panel at `a` (column l at `a + l lda`,
+                /// lanes outside `masks` not loaded), columns `j0..j0 + nr` of B (nr <= NT).
+                #[target_feature(enable = "avx512f,fma")]
+                #[inline]
+                unsafe fn tile<const NV: usize, const NT: usize>(
+                    p: &Problem<$t>,
+                    a: *const $t,
+                    lda: isize,
+                    masks: &[$mk; NVM],
+                    j0: usize,
+                    nr: usize,
+                ) -> [[$v; NV]; NT] {
+                    let mut acc = [[$zero(); NV]; NT];
+                    // SAFETY (whole block): columns j0..j0 + nr of B (the last one repeated up
+                    // to NT) and the panel's columns 0..k, masked lanes not touched (the
+                    // caller's guarantee).
+                    unsafe {
+                        let bj: [*const $t; NT] = std::array::from_fn(|jj| {
+                            p.b.offset((j0 + jj.min(nr - 1)) as isize * p.csb)
+                        });
+                        let mut a = a;
+                        let mut off = 0isize;
+                        for _ in 0..p.k {
+                            let av: [$v; NV] =
+                                std::array::from_fn(|v| $loadu(masks[v], a.add(v * L)));
+                            for jj in 0..NT {
+                                let bv = $set1(*bj[jj].offset(off));
+                                for v in 0..NV {
+                                    acc[jj][v] = $fmadd(av[v], bv, acc[jj][v]);
+                                }
+                            }
+                            a = a.offset(lda);
+                            off += p.rsb;
+                        }
+                    }
+                    acc
+                }
+
+                /// Every tile of one panel of rows `i0..i0 + mr`.
+                #[target_feature(enable = "avx512f,fma")]
+                #[inline]
+                unsafe fn panel<const NV: usize>(
+                    p: &Problem<$t>,
+                    a: *const $t,
+                    lda: isize,
+                    i0: usize,
+                    mr: usize,
+                ) {
+                    let masks: [$mk; NVM] =
+                        std::array::from_fn(|v| mask(mr as i64 - (v * L) as i64));
+                    let mut j0 = 0;
+                    while j0 < p.n {
+                        let nr = (p.n - j0).min(NR);
+                        // SAFETY: the caller's guarantee, passed on.
+                        unsafe {
+                            if nr > 8 {
+                                let acc = tile::<NV, 12>(p, a, lda, &masks, j0, nr);
+                                store::<NV, 12>(p, &acc, &masks, i0, j0, mr, nr);
+                            } else if nr > 4 {
+                                let acc = tile::<NV, 8>(p, a, lda, &masks, j0, nr);
+                                store::<NV, 8>(p, &acc, &masks, i0, j0, mr, nr);
+                            } else {
+                                let acc = tile::<NV, 4>(p, a, lda, &masks, j0, nr);
+                                store::<NV, 4>(p, &acc, &masks, i0, j0, mr, nr);
+                            }
+                        }
+                        j0 += NR;
+                    }
+                }
+
+                let (m, k) = (p.m, p.k);
+                debug_assert!(k > 0 && (p.rsa == 1 || k <= KMAX));
+                let mut buf = Panel([MaybeUninit::uninit(); MR * KMAX]);
+                let mut i0 = 0;
+                while i0 < m {
+                    let mr = (m - i0).min(MR);
+                    let nv = mr.div_ceil(L);
+                    // SAFETY: row i0 of A (the caller's guarantee).
+                    let a0 = unsafe { p.a.offset(i0 as isize * p.rsa) };
+                    // SAFETY (all arms): the panel's rows are rows of A, its columns 0..k;
+                    // masked loads touch only the rows that exist; the stack panel is written
+                    // for every lane read (zeros past mr).
+                    unsafe {
+                        let (pa, lda) = if p.rsa == 1 {
+                            (a0, p.csa)
+                        } else {
+                            let w = nv * L;
+                            let dst = buf.0.as_mut_ptr();
+                            for l in 0..k {
+                                for ii in 0..w {
+                                    let x = if ii < mr {
+                                        *a0.offset(ii as isize * p.rsa + l as isize * p.csa)
+                                    } else {
+                                        0.0
+                                    };
+                                    (*dst.add(l * w + ii)).write(x);
+                                }
+                            }
+                            (buf.0.as_ptr() as *const $t, w as isize)
+                        };
+                        if nv == 2 {
+                            panel::<2>(&p, pa, lda, i0, mr);
+                        } else {
+                            panel::<1>(&p, pa, lda, i0, mr);
+                        }
+                    }
+                    i0 += MR;
+                }
+            }
+        };
+    }
+
+    avx512_gemm!(
+        sgemm,
+        f32,
+        __m512,
+        __mmask16,
+        16,
+        _mm512_maskz_loadu_ps,
+        _mm512_mask_storeu_ps,
+        _mm512_fmadd_ps,
+        _mm512_setzero_ps,
+        _mm512_mul_ps,
+        _mm512_set1_ps
+    );
+    avx512_gemm!(
+        dgemm,
+        f64,
+        __m512d,
+        __mmask8,
+        8,
+        _mm512_maskz_loadu_pd,
+        _mm512_mask_storeu_pd,
+        _mm512_fmadd_pd,
+        _mm512_setzero_pd,
+        _mm512_mul_pd,
+        _mm512_set1_pd
+    );
+}
