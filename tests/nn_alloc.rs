@@ -3,10 +3,9 @@
 //! * Single-sample inference allocates nothing.
 //! * A steady-state learning step of each learner (`Learner::learn`, what training runs:
 //!   minibatch sampling, TD target, critic and actor steps, WAC's behaviour-cloning term, soft
-//!   updates, TD3's smoothing noise and second critic) allocates nothing in `wac`'s own code. The GEMM engine, matrixmultiply, allocates
-//!   and frees one packing buffer inside every call; that is the only allocation left, so a
-//!   step makes at most one allocation per GEMM call (36; TD3: 50), the same number every
-//!   time, and keeps none of them.
+//!   updates, TD3's smoothing noise and second critic) allocates nothing at all: the GEMMs are
+//!   `nn::gemm`'s, which need no heap (until 2026-12-24 matrixmultiply allocated one packing
+//!   buffer in each of the 36 GEMM calls of a step, 50 for TD3).
 
 use wac::nn::{ActorInference, Mlp, MlpInference, MlpSpec, OutputInit};
 use wac::seeding;
@@ -18,31 +17,17 @@ mod learning;
 mod counting;
 use counting::count;
 
-/// GEMM calls in one learning step: target (4 actor + 4 critic), critic step (4 forward + 6
-/// backward), actor step (4 + 4 forward, 3 critic backward to da, 7 actor backward). The same
-/// for QAC (online networks in the target), DDPG and WAC (the behaviour-cloning term adds none).
-const GEMMS_PER_UPDATE: u64 = 36;
-/// TD3's (with the actor at every update, the default actor_every = 1): a second target critic
-/// in the target (+4) and a second critic step (+10).
-const GEMMS_PER_TD3_UPDATE: u64 = GEMMS_PER_UPDATE + 14;
-
 fn learn_allocations(algo: &str) {
-    let gemms = if algo == "td3" {
-        GEMMS_PER_TD3_UPDATE
-    } else {
-        GEMMS_PER_UPDATE
-    };
     let (mut learner, replay, mut rng) = learning::learner(algo, 64);
     for k in 0..3 {
         learner.learn(&replay, k, &mut rng);
     }
     let (a1, live1, _) = count(|| learner.learn(&replay, 3, &mut rng));
     let (a2, live2, _) = count(|| learner.learn(&replay, 4, &mut rng));
-    eprintln!("{algo}: {a1} allocations per learning step (matrixmultiply packing buffers)");
-    assert_eq!(a1, a2, "{algo}: the same allocations every step");
-    assert!(
-        a1 <= gemms,
-        "{algo}: {a1} allocations: more than one per GEMM call"
+    assert_eq!(
+        (a1, a2),
+        (0, 0),
+        "{algo}: allocations in two learning steps"
     );
     assert_eq!(
         (live1, live2),
@@ -53,14 +38,15 @@ fn learn_allocations(algo: &str) {
     let sh = learner.shared_mut();
     let (s, a) = (sh.batch.s.clone(), sh.batch.a.clone());
     let (a3, live3, _) = count(|| sh.ac.critic_action_grad(&s, &a).0);
-    assert!(
-        a3 <= 7 && live3 == 0,
-        "critic_action_grad: {a3} allocations"
+    assert_eq!(
+        (a3, live3),
+        (0, 0),
+        "{algo}: critic_action_grad allocations"
     );
 }
 
 #[test]
-fn inference_allocates_nothing_and_updates_only_inside_gemm() {
+fn inference_and_learning_steps_allocate_nothing() {
     let mut rng = seeding::stream(1, "alloc");
     let actor: Mlp<f32> = Mlp::init(MlpSpec::actor(16, 4), OutputInit::Uniform(3e-3), &mut rng);
     let mut inf = ActorInference::new(&actor, 16).expect("actor");

@@ -3,7 +3,7 @@
 //! The network code is generic over [`Float`], so training can run in [`crate::nn::Real`] while
 //! the golden tests run in f64. The trait carries what differs between the two widths: the
 //! conversions from and to f64, the little-endian byte form used on disk, the GEMM entry point
-//! (matrixmultiply's `sgemm` or `dgemm`) and a fast, vectorisable `tanh`.
+//! (`nn::gemm`'s `sgemm` or `dgemm`) and a fast, vectorisable `tanh`.
 //!
 //! The `tanh` here is not the C library's: that one costs about 20 ns a call and cannot be
 //! vectorised, which would make it the largest cost of a training update. This one is
@@ -52,8 +52,8 @@ pub trait Float:
     /// element (i, j) of A at `a + i rsa + j csa` (likewise B and C). C is not read when beta is
     /// zero.
     ///
-    /// The arguments are matrixmultiply's `sgemm`/`dgemm`, passed through unchanged (hence
-    /// their number).
+    /// The arguments are those of `nn::gemm`'s `sgemm`/`dgemm` (BLAS-like, as matrixmultiply's
+    /// were), passed through unchanged (hence their number).
     ///
     /// # Safety
     /// Every element addressed must lie inside a live allocation, and C must not overlap A or B.

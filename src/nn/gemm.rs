@@ -8,28 +8,34 @@
 //! read, so NaN garbage is overwritten, as BLAS does) or `c <- alpha acc + beta c`. So a GEMM
 //! over some columns (or rows) of C gives the bits the whole GEMM gives there, which is what
 //! makes the split kernels of [`crate::nn::kernels`] bit-identical for every thread count.
-//! Two implementations, picked once per process by the CPU:
 //!
-//! * x86_64 with AVX2 and FMA: every multiply-add is fused (one rounding), in vector lanes or
-//!   scalar; `alpha acc + beta c` is `fma(alpha, acc, beta c)`. These are the operations and
-//!   the order of matrixmultiply's FMA kernel (0.3, k up to its block of 256), the GEMM used
-//!   before, so the training numbers did not change on such a CPU.
+//! The implementations, picked per call by the CPU (detected once per process):
+//!
+//! * x86_64 with AVX-512F (this project's build machines), else with AVX2 and FMA: every
+//!   multiply-add is fused (one rounding), in 16-, 8- or 4-lane registers or scalar, which all
+//!   give the same bits; `alpha acc + beta c` is `fma(alpha, acc, beta c)`. These are the
+//!   operations and the order of matrixmultiply's FMA and AVX-512 kernels (0.3) when alpha is 1
+//!   and beta 0 (all of training's GEMMs) and k is at most its block of 256, so training at
+//!   batch sizes up to 256 gives the same bits as before on such a CPU (beyond, the weight
+//!   gradients round differently: matrixmultiply restarted its accumulators every 256 k). (Under valgrind, which has no AVX-512, the AVX2 path runs, same bits.)
 //! * anything else: the portable kernel, plain multiplies and adds (two roundings each, which
-//!   LLVM vectorises for the baseline target).
+//!   LLVM vectorises for the baseline target). Its bits differ from the fused paths', but are
+//!   the same wherever an element lies, as there.
 //!
 //! **Method.** C is taken with unit row stride (the problem is transposed, `C^T = B^T A^T`, when
-//! only its column stride is 1). It is computed in tiles of MR rows x [`NR`] columns held in
-//! registers; for each k the tile loads MR consecutive values of A's column k and broadcasts
-//! NR values of B's row k. A is read in place when its row stride is 1 (the backward passes'
-//! `W^T`, the weight gradients' inputs): full vectors, the last partial panel by masked loads.
-//! Otherwise (the forward pass's row-major `W`) each panel of MR rows is first copied into a
-//! stack buffer, transposed, when k is at most [`KMAX`]; beyond that a scalar loop with the
-//! same arithmetic runs. B is never copied and may have any strides; the last columns of a
-//! tile that C does not have repeat the last real column and are not stored.
+//! only its column stride is 1). It is computed in tiles of MR rows x NR columns held in
+//! registers (AVX-512: 32 x 12, AVX2: 16 x 6, f32; half the rows in f64); for each k the tile
+//! loads MR consecutive values of A's column k and broadcasts NR values of B's row k. A is read
+//! in place when its row stride is 1 (the backward passes' `W^T`, the weight gradients' inputs):
+//! full vectors, the last partial panel by masked loads. Otherwise (the forward pass's row-major
+//! `W`) each panel of MR rows is first copied, transposed, into a stack buffer when k is at most
+//! [`KMAX`]; beyond that a scalar loop with the same arithmetic runs. B is never copied and may
+//! have any strides; the last tile of a panel computes up to NR columns (repeating the last real
+//! one) and stores only the real ones. Nothing is allocated on the heap.
 
 use crate::nn::float::Float;
 
-/// Columns of C per register tile.
+/// Columns of C per register tile of the portable kernel.
 const NR: usize = 6;
 /// Largest k for which an A panel is copied to the stack; larger ones take the scalar loop.
 const KMAX: usize = 512;
@@ -789,4 +795,383 @@ mod avx512 {
         _mm512_mul_pd,
         _mm512_set1_pd
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic data in [-1, 1).
+    fn data<T: Float>(len: usize, seed: u64) -> Vec<T> {
+        let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15).wrapping_add(7);
+        (0..len)
+            .map(|_| {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                T::of_f64((x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0)
+            })
+            .collect()
+    }
+
+    /// Strides of A, B and C for an m x k by k x n product, as the networks use them (and
+    /// two generic ones): (name, (rsa, csa), (rsb, csb), (rsc, csc)).
+    type Layout = (&'static str, (usize, usize), (usize, usize), (usize, usize));
+    fn layouts(m: usize, k: usize, n: usize) -> Vec<Layout> {
+        vec![
+            // y = W x: row-major W, column-major batch (with a padded leading dimension), C
+            // column-major in a taller buffer (the critic's stacked [hs; ha]).
+            ("forward", (k, 1), (1, k + 2), (1, m + 3)),
+            // dx = W^T dy: W^T is column-major.
+            ("input grad", (1, m + 1), (1, k), (1, m)),
+            // gw = dz x^T into the row-major weight gradient.
+            ("weight grad", (1, m + 2), (n + 1, 1), (n, 1)),
+            // The critic's partial product: columns of Wj, rows of the stacked buffer.
+            ("partial", (1, m + 5), (1, k), (1, 2 * m + 1)),
+            // Neither of C's strides 1, A strided both ways.
+            ("generic", (3, 3 * m + 1), (2, 2 * k + 1), (2, 2 * m + 1)),
+        ]
+    }
+
+    fn len(r: usize, c: usize, (rs, cs): (usize, usize)) -> usize {
+        (r - 1) * rs + (c - 1) * cs + 1
+    }
+
+    /// One GEMM by `run` on fresh buffers; returns C (the whole buffer).
+    #[allow(clippy::too_many_arguments)]
+    fn product<T: Float>(
+        run: &dyn Fn(Problem<T>),
+        (m, k, n): (usize, usize, usize),
+        l: &Layout,
+        alpha: T,
+        beta: T,
+        a: &[T],
+        b: &[T],
+        c0: &[T],
+    ) -> Vec<T> {
+        let mut c = c0.to_vec();
+        let (_, sa, sb, sc) = *l;
+        run(Problem {
+            m,
+            k,
+            n,
+            alpha,
+            a: a.as_ptr(),
+            rsa: sa.0 as isize,
+            csa: sa.1 as isize,
+            b: b.as_ptr(),
+            rsb: sb.0 as isize,
+            csb: sb.1 as isize,
+            beta,
+            c: c.as_mut_ptr(),
+            rsc: sc.0 as isize,
+            csc: sc.1 as isize,
+        });
+        c
+    }
+
+    /// The GEMM engines of this CPU, each given the problem as [`sgemm`] would (oriented).
+    /// A named GEMM engine.
+    type Engine<T> = (&'static str, Box<dyn Fn(Problem<T>)>);
+
+    fn engines<T: Float>() -> Vec<Engine<T>> {
+        let mut e: Vec<Engine<T>> = vec![(
+            "portable",
+            // SAFETY: the test's buffers hold every element addressed.
+            Box::new(|p: Problem<T>| unsafe { portable(p.oriented()) }),
+        )];
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::any::Any;
+            fn cast<T: 'static, U: Copy + 'static>(p: Problem<T>) -> Problem<U> {
+                *(&p as &dyn Any).downcast_ref::<Problem<U>>().expect("type")
+            }
+            let f32s = std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>();
+            if has_avx2_fma() {
+                e.push((
+                    "avx2",
+                    Box::new(move |p: Problem<T>| {
+                        let p = p.oriented();
+                        // SAFETY: AVX2 and FMA present; the test's buffers hold every element.
+                        unsafe {
+                            if f32s {
+                                avx2::sgemm(cast(p))
+                            } else {
+                                avx2::dgemm(cast(p))
+                            }
+                        }
+                    }),
+                ));
+            }
+            if has_avx512() {
+                e.push((
+                    "avx512",
+                    Box::new(move |p: Problem<T>| {
+                        let p = p.oriented();
+                        if p.k == 0 || (p.rsa != 1 && p.k > KMAX) {
+                            return; // not this engine's problems (sgemm routes them to avx2)
+                        }
+                        // SAFETY: AVX-512F and FMA present; the test's buffers hold every element.
+                        unsafe {
+                            if f32s {
+                                avx512::sgemm(cast(p))
+                            } else {
+                                avx512::dgemm(cast(p))
+                            }
+                        }
+                    }),
+                ));
+            }
+        }
+        e
+    }
+
+    /// Every engine against an f64 reference, for every layout, size and (alpha, beta); beta =
+    /// 0 over NaN garbage must overwrite it; the engines with fused multiply-adds agree bit for
+    /// bit with each other.
+    fn against_reference<T: Float>(eps: f64) {
+        let sizes = [1, 3, 7, 17, 64, 65];
+        let scalars = [(1.0, 0.0), (0.5, 0.0), (1.0, 1.0), (-2.0, 0.25)];
+        let engines = engines::<T>();
+        for &m in &sizes {
+            for &k in &sizes {
+                for &n in &sizes {
+                    for l in layouts(m, k, n) {
+                        let (name, sa, sb, sc) = l;
+                        let a = data::<T>(len(m, k, sa), 1);
+                        let b = data::<T>(len(k, n, sb), 2);
+                        let c0 = data::<T>(len(m, n, sc), 3);
+                        for &(alpha, beta) in &scalars {
+                            let (al, be) = (T::of_f64(alpha), T::of_f64(beta));
+                            let garbage: Vec<T> = if beta == 0.0 {
+                                vec![T::of_f64(f64::NAN); c0.len()]
+                            } else {
+                                c0.clone()
+                            };
+                            let mut fused: Option<Vec<u64>> = None;
+                            for (ename, run) in &engines {
+                                let c = product(&**run, (m, k, n), &l, al, be, &a, &b, &garbage);
+                                for i in 0..m {
+                                    for j in 0..n {
+                                        let (mut r, mut mag) = (0.0f64, 0.0f64);
+                                        for p in 0..k {
+                                            let x = a[i * sa.0 + p * sa.1].as_f64()
+                                                * b[p * sb.0 + j * sb.1].as_f64();
+                                            r += x;
+                                            mag += x.abs();
+                                        }
+                                        let ci = i * sc.0 + j * sc.1;
+                                        let old = c0[ci].as_f64();
+                                        let want = alpha * r + beta * old;
+                                        let tol = eps
+                                            * (k as f64 + 2.0)
+                                            * (alpha.abs() * mag + (beta * old).abs())
+                                            + 1e-300;
+                                        let got = c[ci].as_f64();
+                                        assert!(
+                                            (got - want).abs() <= tol,
+                                            "{} {ename} {name} {m}x{k}x{n} alpha {alpha} beta {beta} ({i}, {j}): {got} against {want}",
+                                            T::NAME
+                                        );
+                                    }
+                                }
+                                // Elements outside C's view stay as they were.
+                                let mut inside = vec![false; c.len()];
+                                for i in 0..m {
+                                    for j in 0..n {
+                                        inside[i * sc.0 + j * sc.1] = true;
+                                    }
+                                }
+                                assert!(
+                                    c.iter().zip(&garbage).zip(&inside).all(|((x, g), &ins)| {
+                                        ins || x.as_f64().to_bits() == g.as_f64().to_bits()
+                                    }),
+                                    "{ename} {name}: wrote outside C"
+                                );
+                                if *ename != "portable" {
+                                    let bits: Vec<u64> =
+                                        c.iter().map(|x| x.as_f64().to_bits()).collect();
+                                    if let Some(f) = &fused {
+                                        assert!(
+                                            f == &bits,
+                                            "{} {ename} {name} {m}x{k}x{n}: other bits than avx2",
+                                            T::NAME
+                                        );
+                                    } else {
+                                        fused = Some(bits);
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn gemm_f32_matches_an_f64_reference_in_every_layout() {
+        against_reference::<f32>(f64::from(f32::EPSILON));
+    }
+
+    #[test]
+    fn gemm_f64_matches_an_f64_reference_in_every_layout() {
+        against_reference::<f64>(f64::EPSILON);
+    }
+
+    /// The product of some columns (or rows) of C alone gives the bits the whole product gives
+    /// there: the property the split kernels' thread-count invariance rests on.
+    fn sub_blocks<T: Float>() {
+        for (m, k, n) in [
+            (64, 64, 256),
+            (23, 256, 64),
+            (65, 17, 131),
+            (4, 64, 37),
+            (1, 64, 256),
+        ] {
+            for l in layouts(m, k, n) {
+                let (name, sa, sb, sc) = l;
+                let a = data::<T>(len(m, k, sa), 4);
+                let b = data::<T>(len(k, n, sb), 5);
+                let c0 = data::<T>(len(m, n, sc), 6);
+                for (ename, run) in engines::<T>() {
+                    for (alpha, beta) in [(T::one(), T::zero()), (T::of_f64(0.5), T::of_f64(-1.5))]
+                    {
+                        let whole = product(&*run, (m, k, n), &l, alpha, beta, &a, &b, &c0);
+                        // Columns 0..j1, j1..j2, j2..n, and rows 0..i1, i1..m, each on its own.
+                        let mut parts = c0.clone();
+                        let (j1, j2) = (n / 3, n.div_ceil(2));
+                        for r in [0..j1, j1..j2.min(n), j2.min(n)..n] {
+                            if r.is_empty() {
+                                continue;
+                            }
+                            let sub = Problem {
+                                m,
+                                k,
+                                n: r.len(),
+                                alpha,
+                                a: a.as_ptr(),
+                                rsa: sa.0 as isize,
+                                csa: sa.1 as isize,
+                                // SAFETY: column r.start of B and C, inside the buffers.
+                                b: unsafe { b.as_ptr().add(r.start * sb.1) },
+                                rsb: sb.0 as isize,
+                                csb: sb.1 as isize,
+                                beta,
+                                c: unsafe { parts.as_mut_ptr().add(r.start * sc.1) },
+                                rsc: sc.0 as isize,
+                                csc: sc.1 as isize,
+                            };
+                            run(sub);
+                        }
+                        let bits =
+                            |v: &[T]| v.iter().map(|x| x.as_f64().to_bits()).collect::<Vec<_>>();
+                        assert_eq!(
+                            bits(&whole),
+                            bits(&parts),
+                            "{} {ename} {name} {m}x{k}x{n}: columns",
+                            T::NAME
+                        );
+                        let mut parts = c0.clone();
+                        let i1 = m / 2 + m % 3;
+                        for r in [0..i1.min(m), i1.min(m)..m] {
+                            if r.is_empty() {
+                                continue;
+                            }
+                            let sub = Problem {
+                                m: r.len(),
+                                k,
+                                n,
+                                alpha,
+                                // SAFETY: row r.start of A and C, inside the buffers.
+                                a: unsafe { a.as_ptr().add(r.start * sa.0) },
+                                rsa: sa.0 as isize,
+                                csa: sa.1 as isize,
+                                b: b.as_ptr(),
+                                rsb: sb.0 as isize,
+                                csb: sb.1 as isize,
+                                beta,
+                                c: unsafe { parts.as_mut_ptr().add(r.start * sc.0) },
+                                rsc: sc.0 as isize,
+                                csc: sc.1 as isize,
+                            };
+                            run(sub);
+                        }
+                        assert_eq!(
+                            bits(&whole),
+                            bits(&parts),
+                            "{} {ename} {name} {m}x{k}x{n}: rows",
+                            T::NAME
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn column_and_row_blocks_give_the_bits_of_the_whole() {
+        sub_blocks::<f32>();
+        sub_blocks::<f64>();
+    }
+
+    /// A long k with a strided A takes the scalar loop (no stack panel): same bits as the
+    /// tiles would give, close to the reference.
+    #[test]
+    fn long_k_with_strided_a() {
+        let (m, k, n) = (5, KMAX + 88, 9);
+        let l: Layout = ("forward", (k, 1), (1, k), (1, m));
+        let a = data::<f32>(m * k, 7);
+        let b = data::<f32>(k * n, 8);
+        let c0 = vec![f32::NAN; m * n];
+        let mut first: Option<Vec<u32>> = None;
+        for (ename, run) in engines::<f32>() {
+            if ename == "avx512" {
+                continue; // sgemm does not route these to it
+            }
+            let c = product(&*run, (m, k, n), &l, 1.0, 0.0, &a, &b, &c0);
+            for i in 0..m {
+                for j in 0..n {
+                    let r: f64 = (0..k)
+                        .map(|p| f64::from(a[i * k + p]) * f64::from(b[p + j * k]))
+                        .sum();
+                    assert!(
+                        (f64::from(c[i + j * m]) - r).abs() < 1e-4,
+                        "{ename} ({i}, {j})"
+                    );
+                }
+            }
+            if ename != "portable" {
+                first = Some(c.iter().map(|x| x.to_bits()).collect());
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = first;
+        #[cfg(target_arch = "x86_64")]
+        if let Some(f) = first {
+            // The tiles on the same problem with A given column-major (read in place).
+            let at: Vec<f32> = (0..m * k).map(|x| a[(x % m) * k + x / m]).collect();
+            let mut c = c0.clone();
+            // SAFETY: the buffers hold every element addressed.
+            unsafe {
+                sgemm(
+                    m,
+                    k,
+                    n,
+                    1.0,
+                    at.as_ptr(),
+                    1,
+                    m as isize,
+                    b.as_ptr(),
+                    1,
+                    k as isize,
+                    0.0,
+                    c.as_mut_ptr(),
+                    1,
+                    m as isize,
+                )
+            };
+            assert_eq!(f, c.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+        }
+    }
 }

@@ -1,17 +1,18 @@
 //! Internal building blocks of the networks: strided matrix views over slices, one checked GEMM
-//! wrapper, the dense layer's forward and backward passes, and the element-wise loops (bias and
-//! activation, activation derivative and bias gradient, Adam, soft update).
+//! wrapper (over [`crate::nn::gemm`]), the dense layer's forward and backward passes, and the
+//! element-wise loops (bias and activation, activation derivative and bias gradient, Adam, soft
+//! update).
 //!
 //! Layouts: parameters are flat vectors with each weight matrix row-major `[out][in]` (PyTorch's
 //! order, which is also the order on disk); batches are column-major with one sample per
-//! column. matrixmultiply takes any strides, so no transposed copy is ever made.
+//! column. The GEMM takes any strides, so no transposed copy of a batch is ever made.
 //!
 //! Every kernel here splits its work over the process's thread pool ([`crate::nn::pool`]) when
 //! the batch is large enough: GEMMs, the forward pass and the input gradient by batch columns,
 //! the weight gradients by output rows (or input columns), element-wise loops by ranges. Each
 //! output element is computed by the same instructions in the same order whatever the split
-//! (matrixmultiply sums every element over k in order, in one accumulator, wherever its tile
-//! lies), so the results are bit-identical for every thread count.
+//! (the GEMM sums every element over k in order, in one accumulator, wherever its tile lies),
+//! so the results are bit-identical for every thread count.
 //!
 //! The training update does not use these splitting entry points: it runs six coarse pool jobs
 //! (`rl::ac`, through `Mlp::forward_cols` and the like) whose parts call the `_serial` kernels
