@@ -672,8 +672,10 @@ mod avx512 {
                     let mut acc = [[$zero(); NV]; NT];
                     // SAFETY (whole block): columns j0..j0 + nr of B (the last one repeated up
                     // to NT) and the panel's columns 0..k, masked lanes not touched (the
-                    // caller's guarantee).
+                    // caller's guarantee); k > 0 (the dispatcher routes k = 0 elsewhere), which
+                    // spares zeroing `acc` in memory for a loop that does not run.
                     unsafe {
+                        std::hint::assert_unchecked(p.k > 0);
                         let bj: [*const $t; NT] = std::array::from_fn(|jj| {
                             p.b.offset((j0 + jj.min(nr - 1)) as isize * p.csb)
                         });
