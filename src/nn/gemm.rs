@@ -84,120 +84,84 @@ impl<T: Copy> Problem<T> {
     }
 }
 
-/// `C <- alpha A B + beta C` in f32 (see the module doc). C is not read when beta is zero.
-///
-/// # Safety
-/// Every element addressed by the sizes and strides lies inside a live allocation, and C does
-/// not overlap A or B (nor itself: distinct (i, j) address distinct elements).
-#[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn sgemm(
-    m: usize,
-    k: usize,
-    n: usize,
-    alpha: f32,
-    a: *const f32,
-    rsa: isize,
-    csa: isize,
-    b: *const f32,
-    rsb: isize,
-    csb: isize,
-    beta: f32,
-    c: *mut f32,
-    rsc: isize,
-    csc: isize,
-) {
-    let p = Problem {
-        m,
-        k,
-        n,
-        alpha,
-        a,
-        rsa,
-        csa,
-        b,
-        rsb,
-        csb,
-        beta,
-        c,
-        rsc,
-        csc,
+/// The public entry point for one float type: build the [`Problem`], orient it, and run the
+/// widest engine the CPU has (AVX-512F, AVX2+FMA, portable).
+macro_rules! entry {
+    ($(#[$doc:meta])* $name:ident, $t:ty) => {
+        $(#[$doc])*
+        #[allow(clippy::too_many_arguments)]
+        pub(crate) unsafe fn $name(
+            m: usize,
+            k: usize,
+            n: usize,
+            alpha: $t,
+            a: *const $t,
+            rsa: isize,
+            csa: isize,
+            b: *const $t,
+            rsb: isize,
+            csb: isize,
+            beta: $t,
+            c: *mut $t,
+            rsc: isize,
+            csc: isize,
+        ) {
+            let p = Problem {
+                m,
+                k,
+                n,
+                alpha,
+                a,
+                rsa,
+                csa,
+                b,
+                rsb,
+                csb,
+                beta,
+                c,
+                rsc,
+                csc,
+            };
+            let p = p.oriented();
+            #[cfg(target_arch = "x86_64")]
+            {
+                if has_avx512() && p.k > 0 && (p.rsa == 1 || p.k <= KMAX) {
+                    // SAFETY: the CPU has AVX-512F and FMA (checked); k > 0 and A in place or
+                    // short enough for the stack panel (checked); the addresses are the
+                    // caller's guarantee.
+                    unsafe { avx512::$name(p) };
+                    return;
+                }
+                if has_avx2_fma() {
+                    // SAFETY: the CPU has AVX2 and FMA (checked); the addresses are the
+                    // caller's guarantee.
+                    unsafe { avx2::$name(p) };
+                    return;
+                }
+            }
+            // SAFETY: the caller's guarantee.
+            unsafe { portable(p) }
+        }
     };
-    let p = p.oriented();
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_avx512() && p.k > 0 && (p.rsa == 1 || p.k <= KMAX) {
-            // SAFETY: the CPU has AVX-512F and FMA (checked); k > 0 and A in place or short
-            // enough for the stack panel (checked); the addresses are the caller's guarantee.
-            unsafe { avx512::sgemm(p) };
-            return;
-        }
-        if has_avx2_fma() {
-            // SAFETY: the CPU has AVX2 and FMA (checked); the addresses are the caller's
-            // guarantee.
-            unsafe { avx2::sgemm(p) };
-            return;
-        }
-    }
-    // SAFETY: the caller's guarantee.
-    unsafe { portable(p) }
 }
 
-/// `C <- alpha A B + beta C` in f64, as [`sgemm`].
-///
-/// # Safety
-/// As [`sgemm`].
-#[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn dgemm(
-    m: usize,
-    k: usize,
-    n: usize,
-    alpha: f64,
-    a: *const f64,
-    rsa: isize,
-    csa: isize,
-    b: *const f64,
-    rsb: isize,
-    csb: isize,
-    beta: f64,
-    c: *mut f64,
-    rsc: isize,
-    csc: isize,
-) {
-    let p = Problem {
-        m,
-        k,
-        n,
-        alpha,
-        a,
-        rsa,
-        csa,
-        b,
-        rsb,
-        csb,
-        beta,
-        c,
-        rsc,
-        csc,
-    };
-    let p = p.oriented();
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_avx512() && p.k > 0 && (p.rsa == 1 || p.k <= KMAX) {
-            // SAFETY: the CPU has AVX-512F and FMA (checked); k > 0 and A in place or short
-            // enough for the stack panel (checked); the addresses are the caller's guarantee.
-            unsafe { avx512::dgemm(p) };
-            return;
-        }
-        if has_avx2_fma() {
-            // SAFETY: the CPU has AVX2 and FMA (checked); the addresses are the caller's
-            // guarantee.
-            unsafe { avx2::dgemm(p) };
-            return;
-        }
-    }
-    // SAFETY: the caller's guarantee.
-    unsafe { portable(p) }
-}
+entry!(
+    /// `C <- alpha A B + beta C` in f32 (see the module doc). C is not read when beta is zero.
+    ///
+    /// # Safety
+    /// Every element addressed by the sizes and strides lies inside a live allocation, and C
+    /// does not overlap A or B (nor itself: distinct (i, j) address distinct elements).
+    sgemm,
+    f32
+);
+entry!(
+    /// `C <- alpha A B + beta C` in f64, as [`sgemm`].
+    ///
+    /// # Safety
+    /// As [`sgemm`].
+    dgemm,
+    f64
+);
 
 /// True when the running CPU has AVX2 and FMA (checked once, then cached by std).
 #[cfg(target_arch = "x86_64")]
@@ -803,18 +767,7 @@ mod avx512 {
 mod tests {
     use super::*;
 
-    /// Deterministic data in [-1, 1).
-    fn data<T: Float>(len: usize, seed: u64) -> Vec<T> {
-        let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15).wrapping_add(7);
-        (0..len)
-            .map(|_| {
-                x = x
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                T::of_f64((x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0)
-            })
-            .collect()
-    }
+    use crate::nn::kernels::tests::data;
 
     /// Strides of A, B and C for an m x k by k x n product, as the networks use them (and
     /// two generic ones): (name, (rsa, csa), (rsb, csb), (rsc, csc)).

@@ -868,7 +868,7 @@ pub(crate) fn soft_update_serial<T: Float>(t: &mut [T], o: &[T], tau: T) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     #[test]
@@ -896,8 +896,8 @@ mod tests {
         let _ = Mat::col_major(&a, 2, 3);
     }
 
-    /// Deterministic test data in [-1, 1).
-    fn data<T: Float>(len: usize, seed: u64) -> Vec<T> {
+    /// Deterministic test data in [-1, 1) (also `nn::gemm`'s tests').
+    pub(crate) fn data<T: Float>(len: usize, seed: u64) -> Vec<T> {
         let mut x = seed
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
