@@ -480,24 +480,36 @@ impl FolderLock {
             .truncate(false)
             .open(&path)
             .map_err(|e| Error::io(&path, e))?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(fs::TryLockError::WouldBlock) => {
-                let mut text = String::new();
-                let _ = file.read_to_string(&mut text);
-                let pid = text.trim();
-                let holder = if pid.is_empty() || !pid.bytes().all(|b| b.is_ascii_digit()) {
-                    "another process".to_string()
-                } else {
-                    format!("process {pid}")
-                };
-                return Err(Error::Input(format!(
-                    "{}: in use by {holder} (lock {}); wait for it to end, or choose another --out",
-                    dir.display(),
-                    path.display()
-                )));
+        // A lock this process took and released can still be held for a moment by a child
+        // another thread is starting (fork copies the descriptor; close-on-exec drops it only
+        // at exec): when the file names this process, try again for up to 250 ms.
+        let mut tries = 0;
+        loop {
+            match file.try_lock() {
+                Ok(()) => break,
+                Err(fs::TryLockError::WouldBlock) => {
+                    let mut text = String::new();
+                    let _ = file.seek(io::SeekFrom::Start(0));
+                    let _ = file.read_to_string(&mut text);
+                    let pid = text.trim();
+                    if pid == std::process::id().to_string() && tries < 50 {
+                        tries += 1;
+                        std::thread::sleep(std::time::Duration::from_millis(5));
+                        continue;
+                    }
+                    let holder = if pid.is_empty() || !pid.bytes().all(|b| b.is_ascii_digit()) {
+                        "another process".to_string()
+                    } else {
+                        format!("process {pid}")
+                    };
+                    return Err(Error::Input(format!(
+                        "{}: in use by {holder} (lock {}); wait for it to end, or choose another --out",
+                        dir.display(),
+                        path.display()
+                    )));
+                }
+                Err(fs::TryLockError::Error(e)) => return Err(Error::io(&path, e)),
             }
-            Err(fs::TryLockError::Error(e)) => return Err(Error::io(&path, e)),
         }
         file.set_len(0)
             .and_then(|_| file.seek(io::SeekFrom::Start(0)))
