@@ -287,7 +287,7 @@ fn last_line(path: &Path) -> String {
         .unwrap_or_default()
 }
 
-/// One line about a finished run, from its `summary.json` (zeros if it cannot be read).
+/// One line about a finished run, from its `summary.json` (or why it cannot be read).
 fn finished_line(run_dir: &Path) -> String {
     let s = match RunFolder::at(run_dir).read_summary() {
         Ok(s) => s,

@@ -137,6 +137,15 @@ pub struct PoolStats {
     pub parts_run_by_caller: u64,
 }
 
+impl PoolStats {
+    /// The share of the worker parts (`threads - 1` per job) the caller ran itself: 0 with one
+    /// thread or no job.
+    pub fn share_run_by_caller(&self, threads: usize) -> f64 {
+        let parts = self.jobs as f64 * threads.saturating_sub(1) as f64;
+        self.parts_run_by_caller as f64 / parts.max(1.0)
+    }
+}
+
 /// A pool of `threads` parts: the caller plus `threads - 1` workers.
 pub struct Pool {
     threads: usize,
@@ -467,6 +476,7 @@ mod tests {
         let s = pool.stats();
         assert_eq!(s.jobs, 100);
         assert!(s.parts_run_by_caller <= 100);
+        assert!((0.0..=1.0).contains(&s.share_run_by_caller(2)));
         assert_eq!(
             Pool::new(1).stats(),
             PoolStats::default(),

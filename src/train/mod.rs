@@ -810,7 +810,6 @@ fn summary(
     stopped_early: bool,
 ) -> Summary {
     let pool = crate::nn::pool::global();
-    let stats = pool.stats();
     Summary {
         format: crate::run_folder::summary::FORMAT.into(),
         version: crate::run_folder::summary::VERSION,
@@ -826,8 +825,7 @@ fn summary(
         update_mean_us: st.update_us_total / st.updates.max(1) as f64,
         decision_mean_us: st.decision_us_total / st.decisions.max(1) as f64,
         threads: pool.threads(),
-        pool_parts_by_caller: stats.parts_run_by_caller as f64
-            / (stats.jobs as f64 * (pool.threads() as f64 - 1.0)).max(1.0),
+        pool_parts_by_caller: pool.stats().share_run_by_caller(pool.threads()),
         first_success: st.first_success,
         evaluations: st.evaluations,
         successful_evaluations: st.successful_evaluations,
