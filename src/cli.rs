@@ -223,8 +223,9 @@ pub struct TrainArgs {
     /// Do not evaluate the trained policy at the end (the hover report).
     #[arg(long)]
     pub no_report: bool,
-    /// Threads that share each training update (default: the available cores). Results are
-    /// bit-identical for every count.
+    /// Threads that share each training update (default: the available cores; on a resume,
+    /// the run's own count). The same count gives the same bits; another count rounds the
+    /// gradients otherwise (docs/method.md §2.2).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=256))]
     pub threads: Option<u32>,
     #[command(flatten)]
@@ -977,10 +978,27 @@ fn cmd_eval(a: EvalArgs) -> Result<ExitCode> {
 
 fn cmd_train(a: TrainArgs) -> Result<ExitCode> {
     let config = a.config()?;
-    crate::nn::pool::set_threads(
-        a.threads
-            .map_or_else(crate::nn::pool::available, |t| t as usize),
-    );
+    // A resume keeps the run's thread count unless told: another count gives other bits.
+    let recorded = a
+        .resume
+        .as_deref()
+        .and_then(crate::run_folder::checkpoint::recorded_threads);
+    let threads = match (a.threads, recorded) {
+        (Some(t), _) => t as usize,
+        (None, Some(t)) => t,
+        (None, None) => crate::nn::pool::available(),
+    };
+    if let (Some(dir), Some(r)) = (&a.resume, recorded)
+        && r != threads
+        && !a.quiet
+    {
+        eprintln!(
+            "note: {} was trained on {r} thread(s); on {threads} it continues with other \
+             numbers than a straight run would (docs/method.md §2.2)",
+            dir.display()
+        );
+    }
+    crate::nn::pool::set_threads(threads);
     let opts = crate::train::TrainOptions {
         out: a.out.clone(),
         resume: a.resume.clone(),

@@ -1,7 +1,8 @@
 //! Issue 13's training keys and `--threads`: fractional update schedules make exactly the
 //! updates they say; the actor delay survives a resume; `wac train --threads 2` gives the same
-//! weights bit for bit run to run, and the same as `--threads 1` and as the library's
-//! one-thread default (the determinism of `tests/train.rs`); so does TD3.
+//! weights bit for bit run to run; `--threads 1` gives those of the library's one-thread
+//! default (the determinism of `tests/train.rs`). Two threads sum the weight gradients by batch
+//! columns, so they give other bits than one (docs/method.md §2.2); so does TD3.
 
 use std::path::Path;
 use std::process::Command;
@@ -148,7 +149,7 @@ fn train_algo_bin(dir: &Path, algo: &str, threads: &str, extra: &[&str]) {
 }
 
 #[test]
-fn threads_give_the_same_weights_bit_for_bit() {
+fn one_thread_count_gives_the_same_weights_bit_for_bit() {
     let dirs: Vec<_> = (0..4).map(|_| tempfile::tempdir().unwrap()).collect();
     train_bin(dirs[0].path(), "2");
     train_bin(dirs[1].path(), "2");
@@ -159,42 +160,96 @@ fn threads_give_the_same_weights_bit_for_bit() {
     let w = weights(dirs[0].path());
     assert!(w.len() >= 6, "actor, critic, targets, optimisers");
     let episodes = without_wall_column(&dirs[0].path().join("episodes.csv"));
-    for (d, what) in dirs[1..]
-        .iter()
-        .zip(["--threads 2 again", "--threads 1", "library"])
-    {
-        assert_eq!(weights(d.path()), w, "{what}");
-        assert_eq!(
-            without_wall_column(&d.path().join("episodes.csv")),
-            episodes,
-            "{what}"
-        );
-    }
+    assert_eq!(weights(dirs[1].path()), w, "--threads 2 again");
+    assert_eq!(
+        without_wall_column(&dirs[1].path().join("episodes.csv")),
+        episodes,
+        "--threads 2 again"
+    );
+    let one = weights(dirs[2].path());
+    assert_eq!(weights(dirs[3].path()), one, "--threads 1 and the library");
+    assert_eq!(
+        without_wall_column(&dirs[3].path().join("episodes.csv")),
+        without_wall_column(&dirs[2].path().join("episodes.csv")),
+        "--threads 1 and the library"
+    );
+    // The batch of 128 splits in two: the gradients round otherwise than on one thread.
+    assert_ne!(one, w, "--threads 2 against --threads 1");
 }
 
 /// TD3 (twin critics, smoothing noise from the learning stream, the actor delay) gives the
-/// same weights run to run and for one thread and two (its pool jobs split the batch of 128).
+/// same weights run to run on two threads (its pool jobs split the batch of 128), and on one.
 #[test]
-fn td3_gives_the_same_weights_for_every_thread_count() {
-    let dirs: Vec<_> = (0..3).map(|_| tempfile::tempdir().unwrap()).collect();
+fn td3_gives_the_same_weights_run_to_run() {
+    let dirs: Vec<_> = (0..2).map(|_| tempfile::tempdir().unwrap()).collect();
+    let dirs1: Vec<_> = (0..2).map(|_| tempfile::tempdir().unwrap()).collect();
     let delay = ["train.actor_every=2"];
     train_algo_bin(dirs[0].path(), "td3", "2", &delay);
     train_algo_bin(dirs[1].path(), "td3", "2", &delay);
-    train_algo_bin(dirs[2].path(), "td3", "1", &delay);
+    train_algo_bin(dirs1[0].path(), "td3", "1", &delay);
+    train_algo_bin(dirs1[1].path(), "td3", "1", &delay);
     let w = weights(dirs[0].path());
     let names: Vec<&str> = w.iter().map(|(n, _)| n.as_str()).collect();
     assert!(
         names.iter().any(|n| n.starts_with("critic2_target.")),
         "the second critic's target is saved: {names:?}"
     );
-    for (d, what) in dirs[1..].iter().zip(["--threads 2 again", "--threads 1"]) {
-        assert_eq!(weights(d.path()), w, "{what}");
+    for (a, b, what) in [
+        (&dirs[0], &dirs[1], "--threads 2"),
+        (&dirs1[0], &dirs1[1], "--threads 1"),
+    ] {
+        assert_eq!(weights(a.path()), weights(b.path()), "{what} run to run");
         assert_eq!(
-            without_wall_column(&d.path().join("learn.csv")),
-            without_wall_column(&dirs[0].path().join("learn.csv")),
-            "{what}"
+            without_wall_column(&a.path().join("learn.csv")),
+            without_wall_column(&b.path().join("learn.csv")),
+            "{what} run to run"
         );
     }
+    assert_ne!(weights(dirs1[0].path()), w, "--threads 1 against 2");
+}
+
+/// `wac train --resume` without `--threads` continues on the run's own thread count (3 here,
+/// not the machine's default), so it gives the straight run's weights; another count is said.
+#[test]
+fn a_resume_keeps_the_runs_thread_count() {
+    let (straight, split) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    train_steps_bin(straight.path(), 600, &["--threads", "3"]);
+    train_steps_bin(split.path(), 300, &["--threads", "3"]);
+    let out = train_steps_bin(split.path(), 600, &["--resume"]);
+    assert!(!out.contains("note:"), "{out}");
+    assert_eq!(weights(straight.path()), weights(split.path()));
+    // Resumed on one thread: told, and (the batch of 128 no longer split) other weights.
+    let other = tempfile::tempdir().unwrap();
+    train_steps_bin(other.path(), 300, &["--threads", "3"]);
+    let out = train_steps_bin(other.path(), 600, &["--threads", "1", "--resume"]);
+    assert!(
+        out.contains("was trained on 3 thread(s); on 1 it continues with other numbers"),
+        "{out}"
+    );
+    assert_ne!(weights(straight.path()), weights(other.path()));
+}
+
+/// `wac train --steps STEPS` with `args` then `dir`: a new WAC run of [`TINY`] into `dir`, or
+/// with a last `--resume`, its resume; returns its stderr.
+fn train_steps_bin(dir: &Path, steps: u64, args: &[&str]) -> String {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_wac"));
+    cmd.args(["train", "--no-report", "--steps"])
+        .arg(steps.to_string());
+    // A resume takes the run's own config.toml.
+    if args.last() != Some(&"--resume") {
+        cmd.args(["--algo", "wac"]);
+        for s in TINY {
+            cmd.args(["--set", s]);
+        }
+    }
+    cmd.args(args);
+    if args.last() != Some(&"--resume") {
+        cmd.arg("--out");
+    }
+    let out = cmd.arg(dir).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{err}");
+    err
 }
 
 #[test]

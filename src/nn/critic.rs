@@ -15,13 +15,13 @@ use crate::error::{Error, Result};
 use crate::nn::adam::Adam;
 use crate::nn::float::Float;
 use crate::nn::kernels::{
-    Dense, DenseSlot, Mat, MatMut, ParamBufs, act_derivative, act_derivative_serial, activate,
+    Dense, DenseSlot, Mat, MatMut, PartGrads, act_derivative, act_derivative_serial, activate,
     activate_serial, col_block, dense_backward, dense_backward_cols, dense_forward,
-    dense_forward_serial, gemm, gemm_serial, grad_adam_rows, parts_for, run_parts,
+    dense_forward_serial, gemm, gemm_serial, grad_step_rows, weight_grad_rows,
 };
 use crate::nn::mlp::fill_uniform;
 use crate::nn::network::Network;
-use crate::nn::pool::{SendPtr, part_range};
+use crate::nn::pool::SendPtr;
 use crate::nn::store::TensorSlot;
 use crate::nn::{Activation, OutputInit};
 use crate::seeding::Rng;
@@ -478,68 +478,68 @@ impl<T: Float> Critic<T> {
         std::array::from_fn(|i| unsafe { col_block(tape.ptrs[i], lds[i], r.clone()) })
     }
 
-    /// After [`Critic::backward_cols_params`] of every column of the batch (`s`, `a`): the
-    /// parameter gradient into `grad` (overwritten) and one step of `opt`, in one pool job
-    /// split by each layer's output rows. The same numbers as [`Critic::backward`] with
-    /// [`CriticGrads::params`], then [`Adam::step`].
-    pub(crate) fn grad_step(
-        &mut self,
-        s: &DMatrix<T>,
-        a: &DMatrix<T>,
+    /// The parameter gradient of batch columns `r` alone (their share of the sum over the
+    /// batch) into `out` (the parameter layout, overwritten), on this thread, after
+    /// [`Critic::backward_cols_params`] of those columns; `s` and `a` hold those columns of
+    /// the batch. With every column in one part, the numbers of [`Critic::backward`] with
+    /// [`CriticGrads::params`].
+    ///
+    /// # Safety
+    /// As [`Critic::forward_cols`].
+    pub(crate) unsafe fn grad_cols(
+        &self,
+        s: Mat<'_, T>,
+        a: Mat<'_, T>,
         tape: &CriticTape<T>,
-        grad: &mut [T],
-        opt: &mut Adam<T>,
+        r: Range<usize>,
+        out: &mut [T],
     ) {
-        let n = s.ncols();
         assert!(
-            tape.n == n
-                && a.ncols() == n
-                && grad.len() == self.params.len()
-                && s.nrows() == self.spec.obs_dim
-                && a.nrows() == self.spec.act_dim,
-            "critic grad_step: shapes differ from the forward pass"
+            out.len() == self.params.len(),
+            "grad_cols: a gradient of the wrong length"
         );
+        // SAFETY: the caller's guarantee.
+        let [h, j, _q, dh, dj, dq] = unsafe { self.blocks(tape, r) };
+        let m = dq.len();
         let (sw, aw, jw) = (
             self.spec.state_width,
             self.spec.action_width,
             self.spec.joint_width,
         );
         let hw = sw + aw;
-        let c = opt.begin_step();
-        let (m, v) = opt.moments_mut();
-        let bufs = ParamBufs::new(&mut self.params, grad, m, v);
-        let dh = tape.dh.as_slice();
-        // (layer, its input, its pre-activation gradient); the output layer's one row goes
-        // to the first part.
+        // (layer, its input, its pre-activation gradient), those columns.
         let layers = [
             (
                 self.out,
-                Mat::col_major(tape.j.as_slice(), jw, n),
-                Mat::col_major(tape.dq.as_slice(), 1, n),
+                Mat::col_major(&j[..], jw, m),
+                Mat::col_major(&dq[..], 1, m),
             ),
             (
                 self.joint,
-                Mat::col_major(tape.h.as_slice(), hw, n),
-                Mat::col_major(tape.dj.as_slice(), jw, n),
+                Mat::col_major(&h[..], hw, m),
+                Mat::col_major(&dj[..], jw, m),
             ),
-            (
-                self.state,
-                Mat::col_major(s.as_slice(), s.nrows(), n),
-                Mat::new(dh, sw, n, 1, hw),
-            ),
-            (
-                self.action,
-                Mat::col_major(a.as_slice(), a.nrows(), n),
-                Mat::new(&dh[sw..], aw, n, 1, hw),
-            ),
+            (self.state, s, Mat::new(&dh[..], sw, m, 1, hw)),
+            (self.action, a, Mat::new(&dh[sw..], aw, m, 1, hw)),
         ];
-        let parts = parts_for(n);
-        run_parts(parts, &|part| {
-            for (slot, x, dz) in layers {
-                // SAFETY: each part takes its own rows of every layer.
-                unsafe { grad_adam_rows(&bufs, slot, x, dz, part_range(slot.out, parts, part), c) };
-            }
-        });
+        for (slot, x, dz) in layers {
+            let (gw, gb) = out[slot.w..slot.end()].split_at_mut(slot.out * slot.inp);
+            weight_grad_rows(slot, x, dz, 0..slot.out, gw, gb);
+        }
+    }
+
+    /// After [`Critic::grad_cols`] of every part of the batch into `grads`: their sum into the
+    /// gradient buffer and one step of `opt`, in one pool job split by each layer's output rows
+    /// ([`grad_step_rows`]). With one part, the numbers of [`Critic::backward`] with
+    /// [`CriticGrads::params`], then [`Adam::step`].
+    pub(crate) fn grad_step(&mut self, grads: &PartGrads<'_, T>, opt: &mut Adam<T>) {
+        grad_step_rows(&self.slots(), &mut self.params, grads, opt);
+    }
+
+    /// The four layers' parameter slots (weight then bias each): output, joint, state and
+    /// action branch.
+    pub(crate) fn slots(&self) -> [DenseSlot; 4] {
+        [self.out, self.joint, self.state, self.action]
     }
 
     /// Backward pass after [`Critic::forward`] on the same `s`, `a`: given `dq` = dL/dQ per
@@ -698,6 +698,67 @@ impl<T: Float> Network<T> for Critic<T> {
 mod tests {
     use super::*;
     use crate::seeding;
+
+    /// As the MLP's test: the critic's four layers (the state and action branches read the
+    /// strided halves of dh) summed by batch columns against [`Critic::backward`].
+    #[test]
+    fn column_shares_of_the_gradient_sum_to_the_whole_batch() {
+        use crate::nn::AdamConfig;
+        use crate::nn::kernels::GradParts;
+        use crate::nn::mlp::tests::rel_diff;
+        use crate::nn::pool::part_range;
+        let mut rng = seeding::stream(5, "critic");
+        let c: Critic<f32> = Critic::init(
+            CriticSpec::method(16, 4),
+            OutputInit::Uniform(0.1),
+            &mut rng,
+        )
+        .unwrap();
+        let n = 40;
+        let s = DMatrix::from_fn(16, n, |i, j| ((i * 5 + j * 3) as f32 * 0.37).sin());
+        let a = DMatrix::from_fn(4, n, |i, j| ((i * 7 + j) as f32 * 0.29).cos());
+        let dq: Vec<f32> = (0..n).map(|j| (j as f32 * 0.41).sin()).collect();
+        let len = c.num_params();
+        let mut gref = vec![0.0; len];
+        let mut tape = c.tape(n);
+        c.forward(&s, &a, &mut tape);
+        c.backward(&s, &a, &mut tape, &dq, CriticGrads::params(&mut gref));
+        for parts in [1, 2, 3] {
+            let mut c = c.clone();
+            let mut tape = c.tape(n);
+            c.prepare(&mut tape, n);
+            let (mut grad, mut shares) = (vec![0.0; len], GradParts::new());
+            let grads = shares.point(&mut grad, parts);
+            let (sm, am) = (
+                Mat::col_major(s.as_slice(), 16, n),
+                Mat::col_major(a.as_slice(), 4, n),
+            );
+            for part in 0..parts {
+                let r = part_range(n, parts, part);
+                // SAFETY: one part at a time, each with its own columns and buffer.
+                unsafe {
+                    c.forward_cols(sm.cols(r.clone()), am.cols(r.clone()), &tape, r.clone());
+                    tape.dq_cols(r.clone()).copy_from_slice(&dq[r.clone()]);
+                    c.backward_cols_params(&tape, r.clone());
+                    c.grad_cols(
+                        sm.cols(r.clone()),
+                        am.cols(r.clone()),
+                        &tape,
+                        r,
+                        grads.part(part),
+                    );
+                }
+            }
+            let mut opt = Adam::new(len, AdamConfig::with_lr(1e-3));
+            c.grad_step(&grads, &mut opt);
+            if parts == 1 {
+                assert_eq!(grad, gref, "one part: the whole batch's bits");
+            } else {
+                let d = rel_diff(&grad, &gref);
+                assert!(d > 0.0 && d < 1e-5, "{parts} parts: gradient off by {d}");
+            }
+        }
+    }
 
     #[test]
     fn layout_and_init() {

@@ -14,12 +14,15 @@
 //! (the GEMM sums every element over k in order, in one accumulator, wherever its tile lies),
 //! so the results are bit-identical for every thread count.
 //!
-//! The training update does not use these splitting entry points: it runs six coarse pool jobs
+//! The training update does not use these splitting entry points: it runs coarse pool jobs
 //! (`rl::ac`, through `Mlp::forward_cols` and the like) whose parts call the `_serial` kernels
-//! here on their own batch columns ([`col_block`]) or parameter rows ([`grad_adam_rows`]), with
-//! the same per-element arithmetic.
+//! here on their own batch columns ([`col_block`]) or parameter rows ([`grad_step_rows`]).
+//! There the weight gradients are summed by batch columns, each part over its own columns into
+//! its own buffer ([`GradParts`]), and the shares added in part order: the same bits for a
+//! given thread count (and today's for one thread), but not the same bits for every count.
 
 use crate::nn::Activation;
+use crate::nn::adam::Adam;
 use crate::nn::float::Float;
 #[cfg(target_arch = "x86_64")]
 use crate::nn::float::has_avx2;
@@ -285,17 +288,16 @@ pub(crate) fn split_batch(n: usize, f: &(dyn Fn(Range<usize>) + Sync)) {
     run_parts(parts, &|part| f(pool::part_range(n, parts, part)));
 }
 
-/// How many parts an element-wise job over `len` elements has (at least [`MIN_ELEMS`] a part).
-pub(crate) fn soft_update_parts(len: usize) -> usize {
-    pool::global().threads().min(len / MIN_ELEMS).max(1)
-}
-
-/// `f(part)` for every part in `0..parts` (at most the pool's threads), in parallel.
+/// `f(part)` for every part in `0..parts`, in parallel. Parts beyond the pool's threads (the
+/// pool was resized since `parts` was chosen, or a test asks for more) all run here, in order.
 pub(crate) fn run_parts(parts: usize, f: &(dyn Fn(usize) + Sync)) {
+    let pool = pool::global();
     if parts <= 1 {
         f(0);
+    } else if parts > pool.threads() {
+        (0..parts).for_each(f);
     } else {
-        pool::global().run(&|part| {
+        pool.run(&|part| {
             if part < parts {
                 f(part)
             }
@@ -311,7 +313,6 @@ pub(crate) struct ParamBufs<T> {
     g: SendPtr<T>,
     m: SendPtr<T>,
     v: SendPtr<T>,
-    len: usize,
 }
 
 impl<T> ParamBufs<T> {
@@ -328,48 +329,134 @@ impl<T> ParamBufs<T> {
             g: SendPtr(g.as_mut_ptr()),
             m: SendPtr(m.as_mut_ptr()),
             v: SendPtr(v.as_mut_ptr()),
-            len,
         }
     }
 }
 
-/// The gradients of output rows `rows` of layer `s` (see [`weight_grad_rows`]; `x` its input,
-/// `dz` its pre-activation gradient, the whole batch), then Adam step `c` on exactly those
-/// parameters (the weight rows and the bias entries).
-///
-/// # Safety
-/// The buffers behind `b` are live and not otherwise used during the job; the parts calling
-/// this at the same time take disjoint rows (or different layers).
-pub(crate) unsafe fn grad_adam_rows<T: Float>(
-    b: &ParamBufs<T>,
-    s: DenseSlot,
-    x: Mat<'_, T>,
-    dz: Mat<'_, T>,
-    rows: Range<usize>,
-    c: AdamStep<T>,
-) {
-    if rows.is_empty() {
-        return;
+/// The gradient buffers of the parts of a pool job that splits a batch by columns: each part
+/// writes the weight and bias gradients of its own columns (its share of the sum over the
+/// batch) into its own buffer, where it stays in that core's cache; [`grad_step_rows`] then
+/// sums the shares. Part 0's buffer is the network's gradient buffer itself, the others are
+/// held here (sized on first use, so a training step allocates nothing).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct GradParts<T> {
+    rest: Vec<Vec<T>>,
+    ptrs: Vec<SendPtr<T>>,
+}
+
+impl<T: Float> GradParts<T> {
+    /// No buffers yet.
+    pub fn new() -> Self {
+        GradParts {
+            rest: Vec::new(),
+            ptrs: Vec::new(),
+        }
     }
-    let wr = s.w + rows.start * s.inp..s.w + rows.end * s.inp;
-    let br = s.b + rows.start..s.b + rows.end;
+
+    /// The buffers of `parts` parts, part 0's being `grad`.
+    pub fn point<'a>(&'a mut self, grad: &'a mut [T], parts: usize) -> PartGrads<'a, T> {
+        let (len, parts) = (grad.len(), parts.max(1));
+        if self.rest.len() < parts - 1 || self.rest.iter().any(|b| b.len() != len) {
+            self.rest = (1..parts).map(|_| vec![T::zero(); len]).collect();
+        }
+        self.ptrs.clear();
+        self.ptrs.push(SendPtr(grad.as_mut_ptr()));
+        for b in &mut self.rest[..parts - 1] {
+            self.ptrs.push(SendPtr(b.as_mut_ptr()));
+        }
+        PartGrads {
+            ptrs: &self.ptrs,
+            len,
+            _grad: std::marker::PhantomData,
+        }
+    }
+}
+
+/// The per-part gradient buffers of one update (see [`GradParts::point`]), each as long as the
+/// network's parameters.
+#[derive(Debug)]
+pub(crate) struct PartGrads<'a, T> {
+    ptrs: &'a [SendPtr<T>],
+    len: usize,
+    _grad: std::marker::PhantomData<&'a mut [T]>,
+}
+
+impl<'a, T: Float> PartGrads<'a, T> {
+    /// Number of parts.
+    pub fn parts(&self) -> usize {
+        self.ptrs.len()
+    }
+
+    /// Part `part`'s whole buffer.
+    ///
+    /// # Safety
+    /// Only one part uses a buffer at a time, and no other view of it is live meanwhile.
+    pub unsafe fn part(&self, part: usize) -> &'a mut [T] {
+        // SAFETY: each buffer is `len` long and exclusive by the caller's guarantee.
+        unsafe { range_of(self.ptrs[part], 0..self.len) }
+    }
+}
+
+/// After every part of a column job wrote its share into `grads`: sums the shares into part
+/// 0's buffer (the network's gradient) and takes Adam step `opt` on the parameters `p`, in one
+/// pool job split by each layer's output rows (`slots` cover the parameters). Every element is
+/// summed part by part in order, `((g0 + g1) + g2) + ...`, so one thread count always gives the
+/// same bits; with one part the gradient is the whole batch's sum, as [`dense_backward`] has it.
+pub(crate) fn grad_step_rows<T: Float>(
+    slots: &[DenseSlot],
+    p: &mut [T],
+    grads: &PartGrads<'_, T>,
+    opt: &mut Adam<T>,
+) {
     assert!(
-        wr.end <= b.len && br.end <= b.len,
-        "layer outside the parameters"
+        grads.len == p.len() && slots.iter().map(DenseSlot::len).sum::<usize>() == p.len(),
+        "grad_step: gradient buffers or layers differ from the parameters"
     );
-    // SAFETY: in bounds (checked); these rows are this part's alone.
-    let (gw, gb) = unsafe { (range_of(b.g, wr.clone()), range_of(b.g, br.clone())) };
-    weight_grad_rows(s, x, dz, rows, gw, gb);
-    for (r, g) in [(wr, &*gw), (br, &*gb)] {
-        // SAFETY: as above.
-        let (p, m, v) = unsafe {
-            (
-                range_of(b.p, r.clone()),
-                range_of(b.m, r.clone()),
-                range_of(b.v, r),
-            )
-        };
-        adam_serial(p, g, m, v, c);
+    let c = opt.begin_step();
+    let (m, v) = opt.moments_mut();
+    // SAFETY: part 0's buffer is used only through `b` from here on.
+    let bufs = ParamBufs::new(p, unsafe { grads.part(0) }, m, v);
+    let parts = grads.parts();
+    run_parts(parts, &|part| {
+        for_rows_of(slots, parts, part, &mut |r| {
+            // SAFETY: each part takes its own rows of every layer; the other parts' buffers
+            // are only read.
+            let (p, g, m, v) = unsafe {
+                (
+                    range_of(bufs.p, r.clone()),
+                    range_of(bufs.g, r.clone()),
+                    range_of(bufs.m, r.clone()),
+                    range_of(bufs.v, r.clone()),
+                )
+            };
+            for q in 1..parts {
+                // SAFETY: as above.
+                let share = unsafe { range_of(grads.ptrs[q], r.clone()) };
+                for (a, b) in g.iter_mut().zip(share.iter()) {
+                    *a += *b;
+                }
+            }
+            adam_serial(p, g, m, v, c);
+        });
+    });
+}
+
+/// `f(range)` for the parameter ranges that part `part` of `parts` owns in a job split by each
+/// layer's output rows: of every slot, the weight rows `part_range(out, parts, part)`, then
+/// those bias entries. The parts' ranges are disjoint and cover the slots.
+pub(crate) fn for_rows_of(
+    slots: &[DenseSlot],
+    parts: usize,
+    part: usize,
+    f: &mut dyn FnMut(Range<usize>),
+) {
+    for s in slots {
+        let rows = pool::part_range(s.out, parts, part);
+        if rows.is_empty() {
+            continue;
+        }
+        f(s.w + rows.start * s.inp..s.w + rows.end * s.inp);
+        f(s.b + rows.start..s.b + rows.end);
     }
 }
 
@@ -911,9 +998,12 @@ pub(crate) mod tests {
             .collect()
     }
 
-    /// Every split kernel's outputs, with the process pool at `threads`.
-    fn outputs<T: Float>(threads: usize, (out, inp, n): (usize, usize, usize)) -> Vec<Vec<T>> {
-        assert_eq!(pool::set_threads(threads), threads);
+    /// Every split kernel's outputs, with this thread's pool at `threads`.
+    fn outputs<T: Float>(threads: usize, shape: (usize, usize, usize)) -> Vec<Vec<T>> {
+        pool::with_threads(threads, || outputs_here(shape))
+    }
+
+    fn outputs_here<T: Float>((out, inp, n): (usize, usize, usize)) -> Vec<Vec<T>> {
         let slot = DenseSlot::at(0, inp, out);
         let p = data::<T>(slot.len(), 1);
         let x = data::<T>(inp * n, 2);

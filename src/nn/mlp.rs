@@ -17,11 +17,11 @@ use crate::error::{Error, Result};
 use crate::nn::adam::Adam;
 use crate::nn::float::Float;
 use crate::nn::kernels::{
-    Dense, DenseSlot, Mat, MatMut, ParamBufs, col_block, dense_backward, dense_backward_cols,
-    dense_forward, dense_forward_serial, grad_adam_rows, parts_for, run_parts,
+    Dense, DenseSlot, Mat, MatMut, PartGrads, col_block, dense_backward, dense_backward_cols,
+    dense_forward, dense_forward_serial, grad_step_rows, weight_grad_rows,
 };
 use crate::nn::network::Network;
-use crate::nn::pool::{SendPtr, part_range};
+use crate::nn::pool::SendPtr;
 use crate::nn::store::TensorSlot;
 use crate::nn::{Activation, OutputInit};
 use crate::seeding::Rng;
@@ -351,38 +351,54 @@ impl<T: Float> Mlp<T> {
         }
     }
 
-    /// After [`Mlp::backward_cols`] of every column of the batch `x`: the weight and bias
-    /// gradients into `grad` (overwritten) and one step of `opt`, in one pool job split by
-    /// each layer's output rows. The same numbers as [`Mlp::backward`] then [`Adam::step`].
-    pub(crate) fn grad_step(
-        &mut self,
-        x: &DMatrix<T>,
+    /// The weight and bias gradients of batch columns `r` alone (their share of the sum over
+    /// the batch) into `out` (the parameter layout, overwritten), on this thread, after
+    /// [`Mlp::backward_cols`] of those columns; `x` holds those columns of the input. With
+    /// every column in one part, the numbers of [`Mlp::backward`].
+    ///
+    /// # Safety
+    /// As [`Mlp::forward_cols`].
+    pub(crate) unsafe fn grad_cols(
+        &self,
+        x: Mat<'_, T>,
         tape: &MlpTape<T>,
-        grad: &mut [T],
-        opt: &mut Adam<T>,
+        r: Range<usize>,
+        out: &mut [T],
     ) {
-        let n = x.ncols();
         assert!(
-            tape.n == n && grad.len() == self.params.len() && x.nrows() == self.input_dim(),
-            "MLP grad_step: shapes differ from the forward pass"
+            r.end <= tape.n && out.len() == self.params.len(),
+            "grad_cols: columns outside the batch or a gradient of the wrong length"
         );
-        let c = opt.begin_step();
-        let (m, v) = opt.moments_mut();
-        let bufs = ParamBufs::new(&mut self.params, grad, m, v);
-        let layers = &self.layers;
-        let parts = parts_for(n);
-        run_parts(parts, &|part| {
-            for (l, s) in layers.iter().enumerate() {
-                let xin = if l == 0 {
-                    Mat::col_major(x.as_slice(), s.inp, n)
-                } else {
-                    Mat::col_major(tape.outs[l - 1].as_slice(), s.inp, n)
-                };
-                let dz = Mat::col_major(tape.grads[l].as_slice(), s.out, n);
-                // SAFETY: each part takes its own rows of every layer.
-                unsafe { grad_adam_rows(&bufs, *s, xin, dz, part_range(s.out, parts, part), c) };
-            }
-        });
+        let m = r.len();
+        for (l, s) in self.layers.iter().enumerate() {
+            // SAFETY: columns `r` of the tape's buffers are this part's alone.
+            let dz = unsafe { col_block(tape.gptrs[l], s.out, r.clone()) };
+            let xin = if l == 0 {
+                x
+            } else {
+                // SAFETY: as above (another buffer).
+                Mat::col_major(
+                    unsafe { col_block(tape.optrs[l - 1], s.inp, r.clone()) },
+                    s.inp,
+                    m,
+                )
+            };
+            let (gw, gb) = out[s.w..s.end()].split_at_mut(s.out * s.inp);
+            weight_grad_rows(*s, xin, Mat::col_major(dz, s.out, m), 0..s.out, gw, gb);
+        }
+    }
+
+    /// After [`Mlp::grad_cols`] of every part of the batch into `grads`: their sum into the
+    /// gradient buffer and one step of `opt`, in one pool job split by each layer's output rows
+    /// ([`grad_step_rows`]). With one part, the numbers of [`Mlp::backward`] then
+    /// [`Adam::step`].
+    pub(crate) fn grad_step(&mut self, grads: &PartGrads<'_, T>, opt: &mut Adam<T>) {
+        grad_step_rows(&self.layers, &mut self.params, grads, opt);
+    }
+
+    /// The layers' parameter slots (weight then bias each), in order.
+    pub(crate) fn slots(&self) -> &[DenseSlot] {
+        &self.layers
     }
 
     /// Backward pass after [`Mlp::forward`] on the same `x`: given `dy` = dL/dy (output_dim x
@@ -504,9 +520,70 @@ pub(crate) fn fill_uniform<T: Float>(p: &mut [T], init: OutputInit, fan_in: usiz
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::seeding;
+
+    /// The largest |a - b| over the largest |b|.
+    pub(crate) fn rel_diff<T: Float>(a: &[T], b: &[T]) -> f64 {
+        let scale = b.iter().fold(0f64, |m, v| m.max(v.as_f64().abs()));
+        let d = a
+            .iter()
+            .zip(b)
+            .fold(0f64, |m, (x, y)| m.max((x.as_f64() - y.as_f64()).abs()));
+        d / scale.max(f64::MIN_POSITIVE)
+    }
+
+    /// The weight gradients summed by batch columns (parts 1-3, each its own buffer, then
+    /// [`Mlp::grad_step`]) against the whole batch's ([`Mlp::backward`] then [`Adam::step`]):
+    /// one part gives the same bits, more the same numbers to rounding.
+    #[test]
+    fn column_shares_of_the_gradient_sum_to_the_whole_batch() {
+        use crate::nn::AdamConfig;
+        use crate::nn::kernels::GradParts;
+        use crate::nn::pool::part_range;
+        let mut rng = seeding::stream(4, "nn");
+        let net: Mlp<f32> = Mlp::init(MlpSpec::actor(16, 4), OutputInit::Uniform(0.1), &mut rng);
+        let n = 50;
+        let x = DMatrix::from_fn(16, n, |i, j| ((i * 5 + j * 3) as f32 * 0.37).sin());
+        let dy = DMatrix::from_fn(4, n, |i, j| ((i * 11 + j) as f32 * 0.23).cos());
+        let len = net.num_params();
+        let (mut reference, mut gref) = (net.clone(), vec![0.0; len]);
+        let mut tape = reference.tape(n);
+        reference.forward(&x, &mut tape);
+        reference.backward(&x, &mut tape, &dy, &mut gref, None);
+        let mut opt_ref = Adam::new(len, AdamConfig::with_lr(1e-3));
+        opt_ref.step(reference.params_mut(), &gref);
+        for parts in [1, 2, 3] {
+            let mut net = net.clone();
+            let mut tape = net.tape(n);
+            net.prepare(&mut tape, n);
+            let (mut grad, mut shares) = (vec![0.0; len], GradParts::new());
+            let grads = shares.point(&mut grad, parts);
+            let xm = Mat::col_major(x.as_slice(), 16, n);
+            for part in 0..parts {
+                let r = part_range(n, parts, part);
+                // SAFETY: one part at a time, each with its own columns and buffer.
+                unsafe {
+                    net.forward_cols(xm.cols(r.clone()), &tape, r.clone());
+                    tape.output_grad_cols(r.clone())
+                        .copy_from_slice(&dy.as_slice()[r.start * 4..r.end * 4]);
+                    net.backward_cols(&tape, r.clone());
+                    net.grad_cols(xm.cols(r.clone()), &tape, r, grads.part(part));
+                }
+            }
+            let mut opt = Adam::new(len, AdamConfig::with_lr(1e-3));
+            net.grad_step(&grads, &mut opt);
+            if parts == 1 {
+                assert_eq!(grad, gref, "one part: the whole batch's bits");
+                assert_eq!(net.params(), reference.params());
+            } else {
+                let d = rel_diff(&grad, &gref);
+                assert!(d > 0.0 && d < 1e-5, "{parts} parts: gradient off by {d}");
+                assert!(rel_diff(net.params(), reference.params()) < 1e-5);
+            }
+        }
+    }
 
     #[test]
     fn init_respects_limits_and_zero_output() {

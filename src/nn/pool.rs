@@ -18,21 +18,29 @@
 //! The network kernels (`nn::kernels`) split their work so that every output element is
 //! computed by the same instructions in the same order whatever the split: the GEMMs of the
 //! forward pass and of the input gradient by batch columns, the weight gradients by output rows
-//! (each still sums over the whole batch in order), the element-wise loops by ranges. Results
-//! are therefore bit-identical for every thread count, `--threads 1` included.
+//! (each still sums over the whole batch in order), the element-wise loops by ranges. Those
+//! entry points give the same bits for every thread count.
 //!
 //! A training update (`rl::ac`) does not hand off every kernel: it runs six coarse jobs, each
 //! part taking a whole chain of kernels on its own batch columns or parameter rows: the TD
-//! target (both target networks forward and y, by columns); the critic's forward pass, dL/dQ
-//! and column-wise backward pass (by columns); its weight gradients and Adam (by each layer's
-//! output rows); the same two for the actor step (with the critic forward and dL/da and the
-//! behaviour-cloning term in the column job); both soft updates (by ranges). Every element is
-//! still computed by the same instructions in the same order as on one thread.
+//! target (both target networks forward and y, by columns); the critic's forward pass, dL/dQ,
+//! column-wise backward pass and the weight gradients of those columns into the part's own
+//! buffer (by columns); the sum of the parts' gradients and Adam (by each layer's output rows);
+//! the same two for the actor step (with the critic forward and dL/da and the behaviour-cloning
+//! term in the column job); the soft updates (by the rows of the Adam job). A part thus reads
+//! almost only what its own core wrote: summing the weight gradients by output rows instead
+//! made each core read every column of the activations, half of them written by the other
+//! core, and under a hypervisor that places the two virtual CPUs far apart that traffic cost
+//! what the second thread saved (BENCHMARKS.md, 2026-12-24). The price: the weight gradients
+//! are summed as per-part sums added in part order, so **the update's bits depend on the
+//! thread count** (one thread gives the bits of the per-kernel update; every count gives the
+//! same bits run to run).
 //!
 //! The process has one pool ([`global`]), sized by [`set_threads`] before training starts (the
-//! default is one thread: the library alone never starts threads). A job that comes while
-//! another caller holds the pool runs on the caller alone, so concurrent users (tests) are safe
-//! and get the same numbers.
+//! default is one thread: the library alone never starts threads); [`with_threads`] gives one
+//! thread's jobs a pool of their own size (the tests, which run side by side). A job that comes
+//! while another caller holds the pool runs on the caller alone, in part order, so concurrent
+//! users are safe and get the numbers of their thread count.
 
 use std::cell::UnsafeCell;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -356,29 +364,58 @@ fn worker(inner: &Inner, part: usize) {
 
 static GLOBAL: AtomicPtr<Pool> = AtomicPtr::new(std::ptr::null_mut());
 
+thread_local! {
+    /// This thread's pool while [`with_threads`] runs, else `None`.
+    static LOCAL: std::cell::Cell<Option<&'static Pool>> = const { std::cell::Cell::new(None) };
+}
+
+/// The pool of `threads` threads: made once, then kept (asleep when unused) for the process.
+fn pool_of(threads: usize) -> &'static Pool {
+    static MADE: Mutex<Vec<&'static Pool>> = Mutex::new(Vec::new());
+    let threads = threads.max(1);
+    if threads == 1 {
+        return serial();
+    }
+    let mut made = MADE.lock().unwrap_or_else(|p| p.into_inner());
+    match made.iter().find(|p| p.threads() == threads) {
+        Some(p) => p,
+        None => {
+            let p: &'static Pool = Box::leak(Box::new(Pool::new(threads)));
+            made.push(p);
+            p
+        }
+    }
+}
+
 /// Size the process's pool (`--threads`) and return its number of threads. Call it before
 /// training starts; a later call with another count switches to a pool of that size (made
 /// once; pools live as long as the process, asleep when unused).
 pub fn set_threads(threads: usize) -> usize {
-    static MADE: Mutex<Vec<&'static Pool>> = Mutex::new(Vec::new());
-    let threads = threads.max(1);
-    if global().threads() != threads {
-        let mut made = MADE.lock().unwrap_or_else(|p| p.into_inner());
-        let pool = match made.iter().find(|p| p.threads() == threads) {
-            Some(p) => *p,
-            None => {
-                let p: &'static Pool = Box::leak(Box::new(Pool::new(threads)));
-                made.push(p);
-                p
-            }
-        };
-        GLOBAL.store(std::ptr::from_ref(pool).cast_mut(), Ordering::Release);
-    }
-    global().threads()
+    let pool = pool_of(threads);
+    GLOBAL.store(std::ptr::from_ref(pool).cast_mut(), Ordering::Release);
+    pool.threads()
 }
 
-/// The process's pool (one thread unless [`set_threads`] said otherwise).
+/// `f()` with the jobs this thread starts on a pool of `threads` threads instead of the
+/// process's, so that concurrent users (the tests) each get the count they ask for: the
+/// update's bits depend on it.
+pub fn with_threads<R>(threads: usize, f: impl FnOnce() -> R) -> R {
+    struct Restore(Option<&'static Pool>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            LOCAL.with(|l| l.set(self.0));
+        }
+    }
+    let _restore = Restore(LOCAL.with(|l| l.replace(Some(pool_of(threads)))));
+    f()
+}
+
+/// The pool of this thread's jobs: the process's (one thread unless [`set_threads`] said
+/// otherwise), or [`with_threads`]'s while it runs.
 pub fn global() -> &'static Pool {
+    if let Some(p) = LOCAL.with(|l| l.get()) {
+        return p;
+    }
     let p = GLOBAL.load(Ordering::Acquire);
     if p.is_null() {
         serial()

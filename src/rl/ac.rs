@@ -26,7 +26,7 @@ use nalgebra::DMatrix;
 
 use crate::error::Result;
 use crate::nn::kernels::{
-    Mat, col_block, range_of, run_parts, soft_update_parts, soft_update_serial,
+    GradParts, Mat, col_block, for_rows_of, parts_for, range_of, run_parts, soft_update_serial,
     split_batch as split,
 };
 use crate::nn::pool::{SendPtr, part_range};
@@ -135,6 +135,9 @@ struct Workspace<T> {
     ctape: CriticTape<T>,
     agrad: Vec<T>,
     cgrad: Vec<T>,
+    /// The other parts' shares of `agrad` and `cgrad` (see [`GradParts`]).
+    agrad_parts: GradParts<T>,
+    cgrad_parts: GradParts<T>,
     dq: Vec<T>,
     da: DMatrix<T>,
 }
@@ -147,6 +150,8 @@ impl<T: Float> Workspace<T> {
             ctape: critic.tape(n),
             agrad: vec![T::zero(); actor.num_params()],
             cgrad: vec![T::zero(); critic.num_params()],
+            agrad_parts: GradParts::new(),
+            cgrad_parts: GradParts::new(),
             dq: vec![T::zero(); n],
             da: DMatrix::zeros(critic.spec().act_dim, n),
         }
@@ -175,6 +180,7 @@ pub struct TwinCritic<T> {
     pub opt: Adam<T>,
     tape: CriticTape<T>,
     grad: Vec<T>,
+    grad_parts: GradParts<T>,
     mean_q: f64,
 }
 
@@ -264,6 +270,7 @@ impl<T: Float> ActorCritic<T> {
             opt: Adam::new(critic2.num_params(), opt),
             tape: critic2.tape(self.ws.n),
             grad: vec![T::zero(); critic2.num_params()],
+            grad_parts: GradParts::new(),
             mean_q: 0.0,
             critic: critic2,
         });
@@ -393,16 +400,17 @@ impl<T: Float> ActorCritic<T> {
 
     /// One Adam step of the critic on mean (Q(s, a) - y)^2; returns that loss (before the step).
     ///
-    /// Two pool jobs: the forward pass, dL/dQ and the column-wise backward pass by batch
-    /// columns, then the parameter gradient and Adam by rows; the same numbers as
-    /// [`ActorCritic::critic_loss_grad`] then [`Adam::step`], for every thread count.
+    /// Two pool jobs: the forward pass, dL/dQ, the column-wise backward pass and each part's
+    /// share of the parameter gradient by batch columns, then the sum of the shares and Adam by
+    /// rows; on one part the same numbers as [`ActorCritic::critic_loss_grad`] then
+    /// [`Adam::step`], on more the same to rounding (and the same bits run to run).
     pub fn critic_step(&mut self, batch: &Minibatch<T>, y: &[T]) -> f64 {
         self.ws.ensure(batch.len());
         let (loss, mean_q) = regression_step(
             &mut self.critic,
             &mut self.critic_opt,
             &mut self.ws.ctape,
-            &mut self.ws.cgrad,
+            (&mut self.ws.cgrad, &mut self.ws.cgrad_parts),
             batch,
             y,
         );
@@ -421,7 +429,7 @@ impl<T: Float> ActorCritic<T> {
             &mut twin.critic,
             &mut twin.opt,
             &mut twin.tape,
-            &mut twin.grad,
+            (&mut twin.grad, &mut twin.grad_parts),
             batch,
             y,
         );
@@ -461,9 +469,10 @@ impl<T: Float> ActorCritic<T> {
     /// [`ActorCritic::critic_step`]), plus `bc` if given; returns the loss (before the step).
     ///
     /// Two pool jobs: the forward passes of the actor and the critic, dL/da, the
-    /// behaviour-cloning term and the actor's column-wise backward pass by batch columns, then
-    /// the actor's gradient and Adam by rows; the same numbers as
-    /// [`ActorCritic::actor_loss_grad`] then [`Adam::step`], for every thread count.
+    /// behaviour-cloning term, the actor's column-wise backward pass and each part's share of
+    /// its gradient by batch columns, then the sum and Adam by rows; as
+    /// [`ActorCritic::critic_step`], the numbers of [`ActorCritic::actor_loss_grad`] then
+    /// [`Adam::step`] on one part.
     pub fn actor_step(&mut self, batch: &Minibatch<T>, bc: Option<BcTerm>) -> f64 {
         let n = batch.len();
         self.ws.ensure(n);
@@ -481,10 +490,13 @@ impl<T: Float> ActorCritic<T> {
         let minus_inv_n = T::of_f64(-inv_n);
         actor.prepare(&mut self.ws.atape, n);
         critic.prepare(&mut self.ws.ctape, n);
-        let (atape, ctape) = (&self.ws.atape, &self.ws.ctape);
+        let parts = parts_for(n);
+        let grads = self.ws.agrad_parts.point(&mut self.ws.agrad, parts);
+        let (atape, ctape, grads) = (&self.ws.atape, &self.ws.ctape, &grads);
         let sda = SendPtr(self.ws.da.as_mut_ptr());
         let s = Mat::col_major(batch.s.as_slice(), od, n);
-        split(n, &|r| {
+        run_parts(parts, &|part| {
+            let r = part_range(n, parts, part);
             let m = r.len();
             // SAFETY: the tapes were prepared for this batch; each part has its own columns of
             // them and of da (ad x n).
@@ -510,7 +522,8 @@ impl<T: Float> ActorCritic<T> {
                     }
                 }
                 atape.output_grad_cols(r.clone()).copy_from_slice(da);
-                actor.backward_cols(atape, r);
+                actor.backward_cols(atape, r.clone());
+                actor.grad_cols(s.cols(r.clone()), atape, r, grads.part(part));
             }
         });
         let qsum: f64 = self.ws.ctape.q().iter().map(|q| q.as_f64()).sum();
@@ -522,12 +535,7 @@ impl<T: Float> ActorCritic<T> {
         } else {
             self.bc_loss = 0.0;
         }
-        self.actor.grad_step(
-            &batch.s,
-            &self.ws.atape,
-            &mut self.ws.agrad,
-            &mut self.actor_opt,
-        );
+        self.actor.grad_step(grads, &mut self.actor_opt);
         loss
     }
 
@@ -584,7 +592,8 @@ impl<T: Float> ActorCritic<T> {
     /// Soft update of both targets (and TD3's Q2') towards the online networks (no-op without
     /// targets).
     ///
-    /// One pool job for all: each part moves its own range of each network's parameters.
+    /// One pool job for all, split as the Adam steps were (by each layer's output rows, for the
+    /// last batch size): each part moves the parameters its core has just written.
     pub fn soft_update(&mut self, tau: f64) {
         let (Some(at), Some(ct)) = (&mut self.actor_target, &mut self.critic_target) else {
             if let Some(t) = &mut self.actor_target {
@@ -600,36 +609,42 @@ impl<T: Float> ActorCritic<T> {
             "soft update between networks of different architectures"
         );
         let tau = T::of_f64(tau);
-        let (ao, co) = (self.actor.params(), self.critic.params());
-        let (ap, cp) = (
+        let critic_slots = self.critic.slots();
+        let actor = (
             SendPtr(at.params_mut().as_mut_ptr()),
+            self.actor.params(),
+            self.actor.slots(),
+        );
+        let critic = (
             SendPtr(ct.params_mut().as_mut_ptr()),
+            self.critic.params(),
+            &critic_slots[..],
         );
         // TD3's Q2' in the same job.
-        let (tp, to) = match &mut self.twin {
-            Some(tw) => {
+        let twin_slots = self.twin.as_ref().map(|tw| tw.critic.slots());
+        let twin = match (&mut self.twin, &twin_slots) {
+            (Some(tw), Some(slots)) => {
                 assert!(
                     tw.target.spec() == tw.critic.spec(),
                     "soft update between networks of different architectures"
                 );
-                (
+                Some((
                     SendPtr(tw.target.params_mut().as_mut_ptr()),
                     tw.critic.params(),
-                )
+                    &slots[..],
+                ))
             }
-            None => (SendPtr(std::ptr::NonNull::dangling().as_ptr()), &[][..]),
+            _ => None,
         };
-        let parts = soft_update_parts(ao.len() + co.len() + to.len());
+        let parts = parts_for(self.ws.n);
         run_parts(parts, &|part| {
-            for (t, o) in [(ap, ao), (cp, co), (tp, to)] {
-                if o.is_empty() {
-                    continue;
-                }
-                let r = part_range(o.len(), parts, part);
-                // SAFETY: each part has its own range of each target (as long as the online
-                // network, checked by the architectures above).
-                let t = unsafe { range_of(t, r.clone()) };
-                soft_update_serial(t, &o[r], tau);
+            for (t, o, slots) in [Some(actor), Some(critic), twin].into_iter().flatten() {
+                for_rows_of(slots, parts, part, &mut |r| {
+                    // SAFETY: each part has its own rows of each target (laid out as the
+                    // online network, checked by the architectures above).
+                    let t = unsafe { range_of(t, r.clone()) };
+                    soft_update_serial(t, &o[r], tau);
+                });
             }
         });
     }
@@ -730,7 +745,7 @@ fn regression_step<T: Float>(
     critic: &mut Critic<T>,
     opt: &mut Adam<T>,
     tape: &mut CriticTape<T>,
-    grad: &mut [T],
+    (grad, grad_parts): (&mut [T], &mut GradParts<T>),
     batch: &Minibatch<T>,
     y: &[T],
 ) -> (f64, f64) {
@@ -738,22 +753,33 @@ fn regression_step<T: Float>(
     assert_eq!(y.len(), n, "critic_step: y has the wrong length");
     let two_over_n = T::of_f64(2.0 / n as f64);
     critic.prepare(tape, n);
+    let parts = parts_for(n);
+    let grads = grad_parts.point(grad, parts);
     {
-        let (critic, ctape) = (&*critic, &*tape);
+        let (critic, ctape, grads) = (&*critic, &*tape, &grads);
         let (od, ad) = (critic.spec().obs_dim, critic.spec().act_dim);
         let (s, a) = (
             Mat::col_major(batch.s.as_slice(), od, n),
             Mat::col_major(batch.a.as_slice(), ad, n),
         );
-        split(n, &|r| {
-            // SAFETY: the tape was prepared for this batch; each part has its own columns.
+        run_parts(parts, &|part| {
+            let r = part_range(n, parts, part);
+            // SAFETY: the tape was prepared for this batch; each part has its own columns and
+            // its own gradient buffer.
             unsafe {
                 critic.forward_cols(s.cols(r.clone()), a.cols(r.clone()), ctape, r.clone());
                 let (q, dq) = (ctape.q_cols(r.clone()), ctape.dq_cols(r.clone()));
                 for ((dqi, qi), yi) in dq.iter_mut().zip(q.iter()).zip(&y[r.clone()]) {
                     *dqi = two_over_n * (*qi - *yi);
                 }
-                critic.backward_cols_params(ctape, r);
+                critic.backward_cols_params(ctape, r.clone());
+                critic.grad_cols(
+                    s.cols(r.clone()),
+                    a.cols(r.clone()),
+                    ctape,
+                    r,
+                    grads.part(part),
+                );
             }
         });
     }
@@ -763,7 +789,7 @@ fn regression_step<T: Float>(
         loss += d.as_f64() * d.as_f64();
         qsum += q.as_f64();
     }
-    critic.grad_step(&batch.s, &batch.a, tape, grad, opt);
+    critic.grad_step(&grads, opt);
     (loss / n as f64, qsum / n as f64)
 }
 
@@ -1058,7 +1084,7 @@ mod tests {
     }
 
     #[test]
-    fn the_twin_pool_jobs_give_the_bits_of_the_per_kernel_update() {
+    fn the_twin_pool_jobs_give_the_bits_of_the_per_kernel_update_or_run_to_run() {
         let mut rng = seeding::stream(9, "twin");
         let a: Mlp<f32> = Mlp::init(MlpSpec::actor(16, 4), OutputInit::Uniform(3e-3), &mut rng);
         let spec = CriticSpec::method(16, 4);
@@ -1068,52 +1094,60 @@ mod tests {
         let mut start = ActorCritic::new(a, c, true, cfg, cfg, 256);
         start.add_twin(c2, cfg);
         for (n, threads) in [(256, 1), (256, 2), (256, 3), (100, 2), (7, 2)] {
-            crate::nn::pool::set_threads(threads);
-            let b = test_batch(n);
-            // Noise large enough that some smoothed actions reach the +-1 clip.
-            let noise = DMatrix::from_fn(4, n, |i, j| ((i * 7 + j * 3) as f32 * 0.61).sin());
-            let (mut jobs, mut kernels) = (start.clone(), start.clone());
-            for _ in 0..3 {
-                let mut y = vec![0.0; n];
-                let got = [
-                    jobs.td_target_twin(&b, 0.99, &noise, &mut y),
-                    jobs.critic_step(&b, &y),
-                    jobs.twin_critic_step(&b, &y),
-                    jobs.actor_step(&b, None),
-                ];
-                jobs.soft_update(0.01);
-                let want = twin_by_kernels(&mut kernels, &b, &noise);
-                assert_eq!(
-                    got.map(f64::to_bits),
-                    want.map(f64::to_bits),
-                    "n {n}, {threads} threads"
-                );
-                let bits = |x: &ActorCritic<f32>| -> Vec<u32> {
-                    let tw = x.twin.as_ref().unwrap();
-                    [
-                        x.actor.params(),
-                        x.critic.params(),
-                        tw.critic.params(),
-                        x.actor_target.as_ref().unwrap().params(),
-                        x.critic_target.as_ref().unwrap().params(),
-                        tw.target.params(),
-                        tw.opt.exp_avg(),
-                        tw.opt.exp_avg_sq(),
-                    ]
-                    .iter()
-                    .flat_map(|p| p.iter().map(|v| v.to_bits()))
-                    .collect()
-                };
-                assert!(
-                    bits(&jobs) == bits(&kernels),
-                    "n {n}, {threads} threads: weights differ"
-                );
-            }
-            // The two critics stay apart (distinct draws, one shared y).
-            let tw = jobs.twin.as_ref().unwrap();
-            assert_ne!(tw.critic.params(), jobs.critic.params());
+            crate::nn::pool::with_threads(threads, || {
+                // More than one part: the column sums (see the test below); compared run to run.
+                let exact = parts_for(n) == 1;
+                let b = test_batch(n);
+                // Noise large enough that some smoothed actions reach the +-1 clip.
+                let noise = DMatrix::from_fn(4, n, |i, j| ((i * 7 + j * 3) as f32 * 0.61).sin());
+                let (mut jobs, mut again, mut kernels) =
+                    (start.clone(), start.clone(), start.clone());
+                for _ in 0..3 {
+                    let mut got = Vec::new();
+                    for x in [&mut jobs, &mut again] {
+                        let mut y = vec![0.0; n];
+                        got.push([
+                            x.td_target_twin(&b, 0.99, &noise, &mut y),
+                            x.critic_step(&b, &y),
+                            x.twin_critic_step(&b, &y),
+                            x.actor_step(&b, None),
+                        ]);
+                        x.soft_update(0.01);
+                    }
+                    let want = twin_by_kernels(&mut kernels, &b, &noise);
+                    let reference = if exact { &kernels } else { &again };
+                    let want = if exact { want } else { got[1] };
+                    assert_eq!(
+                        got[0].map(f64::to_bits),
+                        want.map(f64::to_bits),
+                        "n {n}, {threads} threads"
+                    );
+                    let bits = |x: &ActorCritic<f32>| -> Vec<u32> {
+                        let tw = x.twin.as_ref().unwrap();
+                        [
+                            x.actor.params(),
+                            x.critic.params(),
+                            tw.critic.params(),
+                            x.actor_target.as_ref().unwrap().params(),
+                            x.critic_target.as_ref().unwrap().params(),
+                            tw.target.params(),
+                            tw.opt.exp_avg(),
+                            tw.opt.exp_avg_sq(),
+                        ]
+                        .iter()
+                        .flat_map(|p| p.iter().map(|v| v.to_bits()))
+                        .collect()
+                    };
+                    assert!(
+                        bits(&jobs) == bits(reference),
+                        "n {n}, {threads} threads: weights differ"
+                    );
+                }
+                // The two critics stay apart (distinct draws, one shared y).
+                let tw = jobs.twin.as_ref().unwrap();
+                assert_ne!(tw.critic.params(), jobs.critic.params());
+            });
         }
-        crate::nn::pool::set_threads(1);
     }
 
     #[test]
@@ -1145,6 +1179,37 @@ mod tests {
         assert!(plain.twin.is_none());
     }
 
+    /// The bits of every parameter, target, moment and gradient of a DDPG/WAC learner.
+    fn learner_bits(x: &ActorCritic<f32>) -> Vec<u32> {
+        [
+            x.actor.params(),
+            x.critic.params(),
+            x.actor_target.as_ref().unwrap().params(),
+            x.critic_target.as_ref().unwrap().params(),
+            x.actor_opt.exp_avg_sq(),
+            x.critic_opt.exp_avg(),
+            &x.ws.agrad,
+            &x.ws.cgrad,
+        ]
+        .iter()
+        .flat_map(|p| p.iter().map(|v| v.to_bits()))
+        .collect()
+    }
+
+    /// The largest |a - b| over the largest |b|.
+    fn rel_diff(a: &[f32], b: &[f32]) -> f32 {
+        let scale = b
+            .iter()
+            .fold(0f32, |m, v| m.max(v.abs()))
+            .max(f32::MIN_POSITIVE);
+        let d = a.iter().zip(b).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+        d / scale
+    }
+
+    /// With one part per job (one thread, or a batch too small to split) the pool jobs give
+    /// the bits of the per-kernel update; with more, the weight gradients are summed by batch
+    /// columns, so they give the same bits run to run, the per-kernel forward passes exactly
+    /// and its gradients to rounding.
     #[test]
     fn the_pool_jobs_give_the_bits_of_the_per_kernel_update() {
         let mut rng = seeding::stream(9, "ac");
@@ -1158,52 +1223,55 @@ mod tests {
         let cfg = AdamConfig::with_lr(1e-3);
         let start = ActorCritic::new(a, c, true, cfg, cfg, 256);
         for (n, threads) in [(256, 1), (256, 2), (256, 3), (100, 2), (7, 2)] {
-            crate::nn::pool::set_threads(threads);
-            let b = test_batch(n);
-            // The floor is above a third of the lambdas (those at 0).
-            let bc = Some(BcTerm {
-                weight: 0.7,
-                floor: 0.3,
+            crate::nn::pool::with_threads(threads, || {
+                let exact = parts_for(n) == 1;
+                let b = test_batch(n);
+                // The floor is above a third of the lambdas (those at 0).
+                let bc = Some(BcTerm {
+                    weight: 0.7,
+                    floor: 0.3,
+                });
+                let (mut jobs, mut again, mut kernels) =
+                    (start.clone(), start.clone(), start.clone());
+                for step in 0..3 {
+                    let mut got = Vec::new();
+                    for x in [&mut jobs, &mut again] {
+                        let mut y = vec![0.0; n];
+                        got.push([
+                            x.td_target(&b, 0.99, true, &mut y),
+                            x.critic_step(&b, &y),
+                            x.actor_step(&b, bc),
+                        ]);
+                        x.soft_update(0.01);
+                    }
+                    let what = format!("n {n}, {threads} threads, step {step}");
+                    assert_eq!(got[0].map(f64::to_bits), got[1].map(f64::to_bits), "{what}");
+                    assert!(
+                        learner_bits(&jobs) == learner_bits(&again),
+                        "{what}: run to run"
+                    );
+                    let want = by_kernels(&mut kernels, &b, bc);
+                    if exact {
+                        assert_eq!(got[0].map(f64::to_bits), want.map(f64::to_bits), "{what}");
+                        assert_eq!(jobs.bc_loss().to_bits(), kernels.bc_loss().to_bits());
+                        assert_eq!(jobs.mean_q().to_bits(), kernels.mean_q().to_bits());
+                        assert_eq!(jobs.mean_q_pi().to_bits(), kernels.mean_q_pi().to_bits());
+                        assert!(
+                            learner_bits(&jobs) == learner_bits(&kernels),
+                            "{what}: weights differ"
+                        );
+                    } else if step == 0 {
+                        // Same start: the TD target and the critic loss are forward passes.
+                        assert_eq!(got[0][..2], want[..2], "{what}");
+                        let d = rel_diff(&jobs.ws.cgrad, &kernels.ws.cgrad);
+                        assert!(d < 1e-5, "{what}: critic gradient off by {d}");
+                        assert!(
+                            learner_bits(&jobs) != learner_bits(&kernels),
+                            "{what}: the column sums round as the row sums do"
+                        );
+                    }
+                }
             });
-            let (mut jobs, mut kernels) = (start.clone(), start.clone());
-            for _ in 0..3 {
-                let mut y = vec![0.0; n];
-                let got = [
-                    jobs.td_target(&b, 0.99, true, &mut y),
-                    jobs.critic_step(&b, &y),
-                    jobs.actor_step(&b, bc),
-                ];
-                jobs.soft_update(0.01);
-                let want = by_kernels(&mut kernels, &b, bc);
-                assert_eq!(
-                    got.map(f64::to_bits),
-                    want.map(f64::to_bits),
-                    "n {n}, {threads} threads"
-                );
-                assert_eq!(jobs.bc_loss().to_bits(), kernels.bc_loss().to_bits());
-                assert_eq!(jobs.mean_q().to_bits(), kernels.mean_q().to_bits());
-                assert_eq!(jobs.mean_q_pi().to_bits(), kernels.mean_q_pi().to_bits());
-                let bits = |x: &ActorCritic<f32>| -> Vec<u32> {
-                    [
-                        x.actor.params(),
-                        x.critic.params(),
-                        x.actor_target.as_ref().unwrap().params(),
-                        x.critic_target.as_ref().unwrap().params(),
-                        x.actor_opt.exp_avg_sq(),
-                        x.critic_opt.exp_avg(),
-                        &x.ws.agrad,
-                        &x.ws.cgrad,
-                    ]
-                    .iter()
-                    .flat_map(|p| p.iter().map(|v| v.to_bits()))
-                    .collect()
-                };
-                assert!(
-                    bits(&jobs) == bits(&kernels),
-                    "n {n}, {threads} threads: weights differ"
-                );
-            }
         }
-        crate::nn::pool::set_threads(1);
     }
 }

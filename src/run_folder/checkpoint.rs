@@ -261,6 +261,10 @@ pub struct TrainState {
     pub logs: LogBytes,
     /// `learn.csv`'s accumulators.
     pub window: LearnWindow,
+    /// Threads the updates ran on (`--threads`): another count rounds the weight gradients
+    /// otherwise, so a resume keeps it unless told. 0: not recorded (before 2026-12-24).
+    #[serde(default)]
+    pub threads: usize,
 }
 
 impl TrainState {
@@ -296,6 +300,7 @@ impl TrainState {
             replay_logged: 0,
             logs: LogBytes::default(),
             window: LearnWindow::default(),
+            threads: 0,
         }
     }
 
@@ -613,6 +618,17 @@ pub fn parse_state(text: &str, path: &Path) -> Result<TrainState> {
 
 /// Load the training state of a checkpoint folder (checksum and format checked; see
 /// [`check_state`] for the ranges).
+/// The thread count recorded in the latest checkpoint of the run in `run_dir`, if it can be
+/// read and was recorded (the default `--threads` of a resume; a checkpoint that cannot be
+/// read is reported by the resume itself).
+pub fn recorded_threads(run_dir: &Path) -> Option<usize> {
+    let latest = run_dir.join("checkpoints").join("latest");
+    load_state(&latest)
+        .ok()
+        .map(|s| s.threads)
+        .filter(|&t| t > 0)
+}
+
 pub fn load_state(dir: &Path) -> Result<TrainState> {
     let path = dir.join(STATE_FILE);
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;

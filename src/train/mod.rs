@@ -787,6 +787,7 @@ fn save_checkpoint(
     } else {
         None
     };
+    st.threads = crate::nn::pool::global().threads();
     let result = checkpoint::commit(
         run,
         checkpoint::Checkpoint {
