@@ -845,6 +845,7 @@ impl<T: Float> MlpLearner<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::mlp::tests::rel_diff;
     use crate::nn::{CriticSpec, MlpSpec, OutputInit};
     use crate::seeding;
 
@@ -1194,16 +1195,6 @@ mod tests {
         .iter()
         .flat_map(|p| p.iter().map(|v| v.to_bits()))
         .collect()
-    }
-
-    /// The largest |a - b| over the largest |b|.
-    fn rel_diff(a: &[f32], b: &[f32]) -> f32 {
-        let scale = b
-            .iter()
-            .fold(0f32, |m, v| m.max(v.abs()))
-            .max(f32::MIN_POSITIVE);
-        let d = a.iter().zip(b).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
-        d / scale
     }
 
     /// With one part per job (one thread, or a batch too small to split) the pool jobs give
