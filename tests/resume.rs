@@ -434,10 +434,18 @@ fn a_run_of_the_extended_layout_with_randomized_scenarios_resumes_exactly() {
 /// Trains `root/straight` to STEPS, and `root/extended` to 700 steps then `--resume` to
 /// STEPS, both with the common SETS plus `extra`.
 fn stopped_at_700_and_extended(extra: &[&str], root: &Path) {
+    let args: Vec<&str> = extra.iter().flat_map(|s| ["--set", s]).collect();
+    stopped_and_extended(&args, root, |_| ());
+}
+
+/// Trains `root/straight` to STEPS, and `root/extended` to 700 steps, then hands its folder
+/// to `at_stop` and `--resume`s it to STEPS; both new runs get the common SETS plus the
+/// command-line arguments `args`.
+fn stopped_and_extended(args: &[&str], root: &Path, at_stop: impl FnOnce(&Path)) {
     let run = |dir: &Path, resume: bool, steps: &str| {
         let mut c = train_to(dir, resume, steps);
-        for s in extra.iter().filter(|_| !resume) {
-            c.args(["--set", s]);
+        if !resume {
+            c.args(args);
         }
         let out = output(&mut c);
         assert!(out.status.success(), "{}", common::text(&out));
@@ -445,7 +453,34 @@ fn stopped_at_700_and_extended(extra: &[&str], root: &Path) {
     let (want, got) = (root.join("straight"), root.join("extended"));
     run(&want, false, STEPS);
     run(&got, false, "700");
+    at_stop(&got);
     run(&got, true, STEPS);
+}
+
+/// A run on an airframe with motor lag and a pure motor delay (Iris: rotor lags of 12.5 ms up
+/// and 25 ms down, plus `airframe.throttle.delay = 0.015`, 15 sub-steps: the first five
+/// sub-steps of a control step take the command of two steps before, the next ten that of the
+/// step before) ended mid-episode and extended with `--resume --steps` is the run trained
+/// straight to the end: the rotors' lag state and the commands still in the delay line are in
+/// the checkpoint.
+#[test]
+fn a_run_with_motor_lag_and_delay_resumes_exactly_mid_episode() {
+    let args = ["--airframe", "iris", "--set", "airframe.throttle.delay=0.015"];
+    let root = tempfile::tempdir().unwrap();
+    stopped_and_extended(&args, root.path(), |dir| {
+        let st = wac::run_folder::checkpoint::load_state(&dir.join("checkpoints/latest")).unwrap();
+        let e = st.episode.expect("an episode in progress");
+        assert!(e.t > 20, "stopped mid-episode, not at its start: t = {}", e.t);
+        assert!(
+            e.sim.rotor.iter().any(|d| *d > 0.05 && *d < 0.95),
+            "the rotors are spinning: {:?}",
+            e.sim.rotor
+        );
+    });
+    let (want, got) = (root.path().join("straight"), root.path().join("extended"));
+    let config = std::fs::read_to_string(want.join("config.toml")).unwrap();
+    assert!(config.contains("delay = 0.015"), "{config}");
+    assert_same_run(&want, &got, "lag and delay, ended at 700, extended to 1200");
 }
 
 /// A TD3 run (twin critics, the smoothing noise drawn from the learning stream, the policy
