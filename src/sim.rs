@@ -183,6 +183,14 @@ impl Consts {
             },
         }
     }
+
+    /// Control steps of past commands the motor delay reads: ceil(delay / n_sub) for a
+    /// throttle airframe, 0 without a delay (and for RLSchool's motors).
+    pub fn delay_steps(&self) -> usize {
+        self.throttle
+            .as_ref()
+            .map_or(0, |m| m.delay.div_ceil(self.n_sub.max(1)))
+    }
 }
 
 /// The skew matrix [u]x, so that [u]x w = u x w.
@@ -379,6 +387,21 @@ impl DelayLine {
         self.head = (self.head + 1) % DELAY_SLOTS;
         self.past[self.head] = *cmd;
     }
+
+    /// The commands of the last `m` control steps, the last first.
+    fn last(&self, m: usize) -> Vec<[f64; 4]> {
+        (1..=m).map(|k| *self.ago(k)).collect()
+    }
+
+    /// A line whose last commands are `past` (the last first, at most `DELAY_SLOTS`), zeros
+    /// before them.
+    fn with_last(past: &[[f64; 4]]) -> Self {
+        let mut line = DelayLine::new();
+        for cmd in past.iter().rev() {
+            line.push(cmd);
+        }
+        line
+    }
 }
 
 /// The command in effect at sub-step `j` of a control step of `n` sub-steps, with a delay of
@@ -432,6 +455,27 @@ impl Quadrotor {
             ..State::at_rest()
         };
         self.delay_line = DelayLine::new();
+    }
+
+    /// The commands of the past control steps the motor delay will still read (the last first,
+    /// [`Consts::delay_steps`] of them; none without a delay): with [`Quadrotor::state`], the
+    /// whole state of the vehicle, for a checkpoint.
+    pub fn motor_delay(&self) -> Vec<[f64; 4]> {
+        self.delay_line.last(self.consts.delay_steps())
+    }
+
+    /// Put back the commands [`Quadrotor::motor_delay`] gave (resuming from a checkpoint);
+    /// refused unless they are as many as this airframe's delay reads.
+    pub fn set_motor_delay(&mut self, past: &[[f64; 4]]) -> Result<(), String> {
+        let want = self.consts.delay_steps();
+        if past.len() != want {
+            return Err(format!(
+                "{} past motor command(s) given, but the motor delay reads the last {want}",
+                past.len()
+            ));
+        }
+        self.delay_line = DelayLine::with_last(past);
+        Ok(())
     }
 
     /// One control step: the sub-steps of `control_dt` with the same motor command (volts for
@@ -540,6 +584,47 @@ mod tests {
         // R drifts from orthonormal, as in RLSchool (G7: 1.43e-3).
         let e = q.state.orthonormality_error();
         assert!((e - 1.43e-3).abs() < 0.05e-3, "{e}");
+    }
+
+    #[test]
+    fn a_vehicle_with_its_state_and_motor_delay_put_back_flies_on_identically() {
+        // Iris with a 15-sub-step delay: each control step reads the commands of the two
+        // before it.
+        let mut b = crate::config::ConfigBuilder::new();
+        b.overlay_str(crate::config::AIRFRAMES[1].1, "iris")
+            .unwrap();
+        b.set("airframe.throttle.delay=0.015").unwrap();
+        let airframe = b.build().unwrap().airframe;
+        let mut a = Quadrotor::new(&airframe);
+        assert_eq!(a.consts.delay_steps(), 2);
+        assert_eq!(
+            a.motor_delay(),
+            [[0.0; 4]; 2],
+            "motors off before the episode"
+        );
+        let cmd = |k: usize| std::array::from_fn(|i| 0.55 + 0.05 * ((k + i) % 3) as f64);
+        for k in 0..30 {
+            a.step(&cmd(k)).unwrap();
+        }
+        assert_eq!(a.motor_delay(), [cmd(29), cmd(28)]);
+        // A fresh vehicle with the state alone lags the delay line; with it, it is the same.
+        let mut state_only = Quadrotor::new(&airframe);
+        state_only.state = a.state;
+        let mut b = Quadrotor::new(&airframe);
+        b.state = a.state;
+        b.set_motor_delay(&a.motor_delay()).unwrap();
+        assert!(b.set_motor_delay(&[[0.5; 4]]).is_err(), "one command short");
+        for k in 30..60 {
+            a.step(&cmd(k)).unwrap();
+            b.step(&cmd(k)).unwrap();
+            state_only.step(&cmd(k)).unwrap();
+            assert_eq!(a.state, b.state, "step {k}");
+        }
+        assert_ne!(a.state, state_only.state);
+        // Without a delay there is nothing to keep.
+        let q = quad();
+        assert_eq!(q.consts.delay_steps(), 0);
+        assert!(q.motor_delay().is_empty());
     }
 
     #[test]
