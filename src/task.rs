@@ -258,9 +258,9 @@ impl HoverTask {
         self.obs()
     }
 
-    /// Put the vehicle in `state`, `t` steps into an episode (resuming from a checkpoint).
-    pub fn restore(&mut self, state: State, t: usize) {
-        self.quad.state = state;
+    /// Go on with an episode `t` steps in (resuming from a checkpoint); the vehicle, `quad`,
+    /// is put back by the checkpoint ([`crate::run_folder::checkpoint::SimState::restore`]).
+    pub fn restore(&mut self, t: usize) {
         self.t = t;
         self.over = false;
     }

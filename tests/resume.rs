@@ -354,6 +354,17 @@ fn an_edited_state_json_is_refused_with_a_one_line_reason() {
     // The original still resumes.
     let out = output(&mut train_to(&dir, true, "300"));
     assert!(out.status.success(), "{}", common::text(&out));
+    // So does a checkpoint of an older wac, without the motor delay line, of this airframe
+    // without a delay: there is nothing in the line to restore.
+    edit_state(&dir, |s| {
+        if let Some(e) = s.episode.as_mut() {
+            e.sim.motor_delay = None;
+        }
+    });
+    let text = std::fs::read_to_string(dir.join("checkpoints/latest/state.json")).unwrap();
+    assert!(!text.contains("motor_delay"), "as an older wac wrote it");
+    let out = output(&mut train_to(&dir, true, "400"));
+    assert!(out.status.success(), "{}", common::text(&out));
 }
 
 /// A tmpfs of `size` mounted at a fresh folder, unmounted when dropped; `None` where this
@@ -462,20 +473,57 @@ fn stopped_and_extended(args: &[&str], root: &Path, at_stop: impl FnOnce(&Path))
 /// sub-steps of a control step take the command of two steps before, the next ten that of the
 /// step before) ended mid-episode and extended with `--resume --steps` is the run trained
 /// straight to the end: the rotors' lag state and the commands still in the delay line are in
-/// the checkpoint.
+/// the checkpoint. The same checkpoint as an older wac wrote it (no delay line) is refused
+/// with one line, and the run still resumes once the file is put back.
 #[test]
 fn a_run_with_motor_lag_and_delay_resumes_exactly_mid_episode() {
-    let args = ["--airframe", "iris", "--set", "airframe.throttle.delay=0.015"];
+    let args = [
+        "--airframe",
+        "iris",
+        "--set",
+        "airframe.throttle.delay=0.015",
+    ];
     let root = tempfile::tempdir().unwrap();
     stopped_and_extended(&args, root.path(), |dir| {
         let st = wac::run_folder::checkpoint::load_state(&dir.join("checkpoints/latest")).unwrap();
         let e = st.episode.expect("an episode in progress");
-        assert!(e.t > 20, "stopped mid-episode, not at its start: t = {}", e.t);
+        assert!(
+            e.t > 20,
+            "stopped mid-episode, not at its start: t = {}",
+            e.t
+        );
         assert!(
             e.sim.rotor.iter().any(|d| *d > 0.05 && *d < 0.95),
             "the rotors are spinning: {:?}",
             e.sim.rotor
         );
+        let past = e.sim.motor_delay.expect("the delay line is saved");
+        assert_eq!(past.len(), 2, "the delay reads two past commands");
+        assert!(past.iter().flatten().all(|u| (0.0..=1.0).contains(u)));
+        let path = dir.join("checkpoints/latest/state.json");
+        let original = std::fs::read_to_string(&path).unwrap();
+        edit_state(dir, |s| {
+            if let Some(e) = s.episode.as_mut() {
+                e.sim.motor_delay = None;
+            }
+        });
+        assert!(
+            !std::fs::read_to_string(&path)
+                .unwrap()
+                .contains("motor_delay")
+        );
+        let out = output(&mut train_cmd(dir, true));
+        let text = common::text(&out);
+        assert!(!out.status.success(), "{text}");
+        assert_eq!(text.trim().lines().count(), 1, "one line: {text}");
+        for part in [
+            "state.json",
+            "no motor delay line",
+            "airframe.throttle.delay = 0.015",
+        ] {
+            assert!(text.contains(part), "{part}: {text}");
+        }
+        std::fs::write(&path, original).unwrap();
     });
     let (want, got) = (root.path().join("straight"), root.path().join("extended"));
     let config = std::fs::read_to_string(want.join("config.toml")).unwrap();

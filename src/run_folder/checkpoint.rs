@@ -6,10 +6,11 @@
 //! * `model.safetensors`: every network (actor, critic, their targets, the watcher's gain net)
 //!   and every Adam state, with metadata naming the format, its version, the algorithm, the step
 //!   and the resolved configuration (so the file alone is enough to fly the actor);
-//! * `state.json`: the loop's state (counters, the episode in progress, every random stream, the
-//!   noise and watcher state, the best evaluation so far, the `learn.csv` accumulators, the
-//!   byte length of every CSV log, how much of the replay buffer is logged), with a CRC-32 of
-//!   its text, and every field range-checked on load ([`check_state`]);
+//! * `state.json`: the loop's state (counters, the episode in progress with the whole simulated
+//!   vehicle, motor delay line included ([`SimState`]), every random stream, the noise and
+//!   watcher state, the best evaluation so far, the `learn.csv` accumulators, the byte length
+//!   of every CSV log, how much of the replay buffer is logged), with a CRC-32 of its text, and
+//!   every field range-checked on load ([`check_state`]);
 //! * `config.toml`: the resolved configuration.
 //!
 //! A run folder keeps two, `checkpoints/latest` and `checkpoints/best`, and the replay buffer as
@@ -38,7 +39,7 @@ use crate::policy::{ActorPolicy, Policy};
 use crate::rl::learner::EpisodeState;
 use crate::rl::replay::Replay;
 use crate::seeding::{self, Rng};
-use crate::sim::{M3, State, V3};
+use crate::sim::{Consts, M3, Quadrotor, State, V3};
 
 /// The checkpoint format's name, in `model.safetensors` metadata.
 pub const FORMAT: &str = "wac-checkpoint";
@@ -59,7 +60,8 @@ pub const REPLAY_DIR: &str = "replay";
 /// The names of the two checkpoint folders, in the order a commit puts them in place.
 const SLOTS: [&str; 2] = ["latest", "best"];
 
-/// The simulator state, as plain arrays.
+/// The simulated vehicle's state, as plain arrays: the rigid body, the rotors (for a throttle
+/// airframe their lagged commands) and the commands still in the motor delay line.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SimState {
     /// Position, world, m.
@@ -72,14 +74,21 @@ pub struct SimState {
     pub r: [f64; 9],
     /// Its inverse, column-major.
     pub b: [f64; 9],
-    /// Rotor speeds, rad/s.
+    /// Rotor speeds, rad/s; for a throttle airframe, the delivered (lagged) commands in [0, 1].
     pub rotor: [f64; 4],
     /// Power of the last sub-step, W.
     pub power: f64,
+    /// The motor commands of the past control steps the throttle model's delay still reads,
+    /// the last first ([`Quadrotor::motor_delay`]: ceil(delay / sub-steps per control step) of
+    /// them, none without a delay). Absent in checkpoints of older versions, which did not
+    /// save it: [`check_state`] accepts those only for an airframe without a delay.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motor_delay: Option<Vec<[f64; 4]>>,
 }
 
-impl From<&State> for SimState {
-    fn from(s: &State) -> Self {
+impl From<&Quadrotor> for SimState {
+    fn from(q: &Quadrotor) -> Self {
+        let s = &q.state;
         let m = |m: &M3| -> [f64; 9] { std::array::from_fn(|i| m.as_slice()[i]) };
         SimState {
             p: s.p.into(),
@@ -89,7 +98,18 @@ impl From<&State> for SimState {
             b: m(&s.b),
             rotor: s.rotor,
             power: s.power,
+            motor_delay: Some(q.motor_delay()),
         }
+    }
+}
+
+impl SimState {
+    /// Put the vehicle `q`, of the checkpoint's airframe, back in this state: the rigid body,
+    /// the rotors and the motor delay line (empty for an older checkpoint without one).
+    pub fn restore(&self, q: &mut Quadrotor) -> Result<()> {
+        q.state = State::from(self);
+        q.set_motor_delay(self.motor_delay.as_deref().unwrap_or_default())
+            .map_err(|e| Error::Model(format!("the checkpoint's episode in progress: {e}")))
     }
 }
 
@@ -758,6 +778,25 @@ pub fn check_state(
             e.ret,
             e.obs.len()
         ));
+    }
+    let reads = Consts::new(&config.airframe).delay_steps();
+    match &sim.motor_delay {
+        // A checkpoint of an older wac: without a delay there is nothing to restore.
+        None if reads == 0 => {}
+        None => {
+            return Err(Error::Model(format!(
+                "{}: the episode in progress has no motor delay line (written by an older wac, which did not save it), but airframe.throttle.delay = {} s reads the last {reads} motor commands: it cannot be resumed exactly; train the run again with --out",
+                path.display(),
+                config.airframe.throttle.delay
+            )));
+        }
+        Some(past) if past.len() != reads || !past.iter().flatten().all(|x| x.is_finite()) => {
+            return fail(format!(
+                "the episode's motor delay line ({} commands) is not the last {reads} finite commands airframe.throttle.delay reads",
+                past.len()
+            ));
+        }
+        Some(_) => {}
     }
     let l = &s.learner;
     if !l.noise.iter().chain(&l.integ).all(|x| x.is_finite()) {

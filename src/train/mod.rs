@@ -43,7 +43,6 @@ use crate::run_folder::checkpoint::{self, FirstSuccess, Score, TrainState};
 use crate::run_folder::{EpisodeRow, EvalRow, LearnRow, Logs, RunFolder, Summary, TimingRow};
 use crate::seeding;
 use crate::signals;
-use crate::sim::State;
 use crate::task::Step;
 use env::{EnvStep, TrainEnv};
 use progress::{Progress, Snapshot};
@@ -166,7 +165,7 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainOutcome> {
     let mut env = TrainEnv::new(config);
     let dim = env.obs_dim();
     let mut ep = match episode {
-        Some(e) => CurrentEpisode::restore(&e, &mut env, st.episodes),
+        Some(e) => CurrentEpisode::restore(&e, &mut env, st.episodes)?,
         None => {
             learner.begin_episode();
             CurrentEpisode::start(env.reset(&mut st.rng_kick, st.episodes))
@@ -467,17 +466,19 @@ impl CurrentEpisode {
         }
     }
 
-    /// The episode of a checkpoint (training episode number `index`), with the simulator and
-    /// the observation builder put back where they were.
-    fn restore(e: &checkpoint::Episode, env: &mut TrainEnv, index: u64) -> Self {
-        env.task.restore(State::from(&e.sim), e.t);
+    /// The episode of a checkpoint (training episode number `index`), with the simulator (the
+    /// rigid body, the rotors, the motor delay line) and the observation builder put back
+    /// where they were.
+    fn restore(e: &checkpoint::Episode, env: &mut TrainEnv, index: u64) -> Result<Self> {
+        env.task.restore(e.t);
+        e.sim.restore(&mut env.task.quad)?;
         env.resume(index, BuilderState::from_slice(&e.builder));
-        CurrentEpisode {
+        Ok(CurrentEpisode {
             obs: std::array::from_fn(|i| e.obs.get(i).copied().unwrap_or(0.0)),
             t: e.t,
             ret: e.ret,
             lambda_sum: e.lambda_sum,
-        }
+        })
     }
 
     /// One step taken with blend weight `lambda`.
@@ -508,7 +509,7 @@ impl CurrentEpisode {
             t: self.t,
             ret: self.ret,
             lambda_sum: self.lambda_sum,
-            sim: (&env.task.quad.state).into(),
+            sim: (&env.task.quad).into(),
             obs: self.obs[..env.obs_dim()].to_vec(),
             builder: env.builder_state().to_vec(),
         }
