@@ -19,7 +19,8 @@
 //! here on their own batch columns ([`col_block`]) or parameter rows ([`grad_step_rows`]).
 //! There the weight gradients are summed by batch columns, each part over its own columns into
 //! its own buffer ([`GradParts`]), and the shares added in part order: the same bits for a
-//! given thread count (and today's for one thread), but not the same bits for every count.
+//! given thread count (with one part, those of the splitting entry points), but not the same
+//! bits for every count.
 
 use crate::nn::Activation;
 use crate::nn::adam::Adam;
