@@ -209,7 +209,8 @@ fn td3_gives_the_same_weights_run_to_run() {
 }
 
 /// `wac train --resume` without `--threads` continues on the run's own thread count (3 here,
-/// not the machine's default), so it gives the straight run's weights; another count is said.
+/// not the machine's default), so it gives the straight run's weights; another count is said;
+/// a checkpoint without a recorded count resumes on one thread.
 #[test]
 fn a_resume_keeps_the_runs_thread_count() {
     let (straight, split) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
@@ -227,6 +228,19 @@ fn a_resume_keeps_the_runs_thread_count() {
         "{out}"
     );
     assert_ne!(weights(straight.path()), weights(other.path()));
+    // A checkpoint written before the count was recorded (0) resumes on one thread: every
+    // count gave one thread's numbers then.
+    let old = tempfile::tempdir().unwrap();
+    train_steps_bin(old.path(), 300, &["--threads", "3"]);
+    let ckpt = old.path().join("checkpoints/latest");
+    let mut st = wac::run_folder::checkpoint::load_state(&ckpt).unwrap();
+    assert_eq!(st.threads, 3, "the count is recorded");
+    st.threads = 0;
+    let text = wac::run_folder::checkpoint::state_text(&st).unwrap();
+    std::fs::write(ckpt.join("state.json"), text).unwrap();
+    train_steps_bin(old.path(), 600, &["--resume"]);
+    let summary = std::fs::read_to_string(old.path().join("summary.json")).unwrap();
+    assert!(summary.contains("\"threads\": 1,"), "{summary}");
 }
 
 /// `wac train --steps STEPS` with `args` then `dir`: a new WAC run of [`TINY`] into `dir`, or

@@ -282,7 +282,8 @@ pub struct TrainState {
     /// `learn.csv`'s accumulators.
     pub window: LearnWindow,
     /// Threads the updates ran on (`--threads`): another count rounds the weight gradients
-    /// otherwise, so a resume keeps it unless told. 0: not recorded (before 2026-12-24).
+    /// otherwise, so a resume keeps it unless told. 0: not recorded (before 2026-12-24, when
+    /// every count gave one thread's numbers).
     #[serde(default)]
     pub threads: usize,
 }
@@ -636,19 +637,17 @@ pub fn parse_state(text: &str, path: &Path) -> Result<TrainState> {
     Ok(s)
 }
 
-/// Load the training state of a checkpoint folder (checksum and format checked; see
-/// [`check_state`] for the ranges).
-/// The thread count recorded in the latest checkpoint of the run in `run_dir`, if it can be
-/// read and was recorded (the default `--threads` of a resume; a checkpoint that cannot be
-/// read is reported by the resume itself).
+/// The thread count the run in `run_dir` was trained on, from its latest checkpoint (the
+/// default `--threads` of a resume): 1 for a checkpoint written before the count was recorded
+/// (every count then gave one thread's numbers); `None` if the checkpoint cannot be read (the
+/// resume itself reports that).
 pub fn recorded_threads(run_dir: &Path) -> Option<usize> {
     let latest = run_dir.join("checkpoints").join("latest");
-    load_state(&latest)
-        .ok()
-        .map(|s| s.threads)
-        .filter(|&t| t > 0)
+    load_state(&latest).ok().map(|s| s.threads.max(1))
 }
 
+/// Load the training state of a checkpoint folder (checksum and format checked; see
+/// [`check_state`] for the ranges).
 pub fn load_state(dir: &Path) -> Result<TrainState> {
     let path = dir.join(STATE_FILE);
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
