@@ -410,12 +410,14 @@ pub(crate) fn grad_step_rows<T: Float>(
     opt: &mut Adam<T>,
 ) {
     assert!(
-        grads.len == p.len() && slots.iter().map(DenseSlot::len).sum::<usize>() == p.len(),
+        grads.len == p.len()
+            && slots.iter().map(DenseSlot::len).sum::<usize>() == p.len()
+            && slots.iter().all(|s| s.end() <= p.len()),
         "grad_step: gradient buffers or layers differ from the parameters"
     );
     let c = opt.begin_step();
     let (m, v) = opt.moments_mut();
-    // SAFETY: part 0's buffer is used only through `b` from here on.
+    // SAFETY: part 0's buffer is used only through `bufs` from here on.
     let bufs = ParamBufs::new(p, unsafe { grads.part(0) }, m, v);
     let parts = grads.parts();
     run_parts(parts, &|part| {
